@@ -1,0 +1,157 @@
+"""Validated configuration of the plant simulator (the ``plant_sim`` parameters).
+
+The field names are the ROS parameter names of the ``plant_sim`` node: nested models map
+to dotted names (``primary.mass``, ``absorber.ground_stiffness``, ...), so the same YAML
+parameter file configures the node and the offline tools. Units are SI.
+
+Every model is frozen; a bad value raises :class:`pydantic.ValidationError`, which the
+edges (the scenario loader, the nodes' on-set callbacks) turn into a message naming the
+dotted field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+#: A finite float (NaN and +-inf rejected).
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Frozen(BaseModel):
+    """Base of all configuration models: immutable, no unknown fields."""
+
+    model_config = ConfigDict(frozen=True, extra='forbid')
+
+
+class ChainConfig(Frozen):
+    """Extra masses behind the primary (MDOF primary, physics reference Appendix B).
+
+    Mass ``masses[i]`` is joined to the mass before it (the primary for ``i = 0``) by a
+    spring ``stiffnesses[i]`` [N/m] and a damper ``dampings[i]`` [N s/m]. Empty lists
+    give the 2DOF plant.
+    """
+
+    masses: tuple[Positive, ...] = ()
+    stiffnesses: tuple[NonNegative, ...] = ()
+    dampings: tuple[NonNegative, ...] = ()
+
+    @model_validator(mode='after')
+    def _same_lengths(self) -> ChainConfig:
+        n = len(self.masses)
+        if len(self.stiffnesses) != n or len(self.dampings) != n:
+            msg = (
+                'masses, stiffnesses and dampings must have the same length '
+                f'(got {n}, {len(self.stiffnesses)}, {len(self.dampings)})'
+            )
+            raise ValueError(msg)
+        return self
+
+
+class PrimaryConfig(Frozen):
+    """The primary structure: m_p [kg], k_p [N/m] to ground, c_p [N s/m] to ground."""
+
+    mass: Positive = 2.0
+    stiffness: NonNegative = 8000.0
+    damping: NonNegative = 4.0
+    chain: ChainConfig = ChainConfig()
+
+
+class AbsorberConfig(Frozen):
+    """The absorber: m_a, coupling k_a, c_a to the primary, grounded k_g, c_g (eq. 1a)."""
+
+    mass: Positive = 0.5
+    stiffness: NonNegative = 800.0
+    damping: NonNegative = 1.5
+    ground_stiffness: NonNegative = 50.0
+    ground_damping: NonNegative = 0.3
+
+    @property
+    def total_stiffness(self) -> float:
+        """k = k_a + k_g [N/m]."""
+        return self.stiffness + self.ground_stiffness
+
+    @property
+    def total_damping(self) -> float:
+        """c = c_a + c_g [N s/m]."""
+        return self.damping + self.ground_damping
+
+
+class ExcitationConfig(Frozen):
+    """Harmonic force f(t) = amplitude sin(phi(t)) on the primary [N].
+
+    phi(t) = 2 pi (frequency_hz t + sweep_rate_hz_per_s t^2 / 2): a constant frequency
+    when the sweep rate is 0, else a linear sweep (physics reference Appendix A).
+    """
+
+    amplitude: Finite = 2.0
+    frequency_hz: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 7.5
+    sweep_rate_hz_per_s: Finite = 0.0
+
+    def frequency_at(self, time_s: float) -> float:
+        """Instantaneous frequency at ``time_s`` [Hz]."""
+        return self.frequency_hz + self.sweep_rate_hz_per_s * time_s
+
+    def phase_at(self, time_s: float) -> float:
+        """Phase phi(t) [rad]."""
+        return 2.0 * math.pi * (
+            self.frequency_hz * time_s + 0.5 * self.sweep_rate_hz_per_s * time_s * time_s
+        )
+
+
+class ActuatorConfig(Frozen):
+    """How the actuator realises a commanded force (error (b) of the physics reference).
+
+    The realised force is ``clip(gain_scale * u_cmd(t - extra_delay), +-max_force)``
+    with ``u_cmd`` the zero-order-held command; ``max_force = 0`` means no limit.
+    """
+
+    gain_scale: Positive = 1.0
+    extra_delay: NonNegative = 0.0
+    max_force: NonNegative = 0.0
+
+
+class SensorConfig(Frozen):
+    """Displacement sensors: additive Gaussian noise [m, std] then quantisation [m].
+
+    ``resolution = 0`` means no quantisation.
+    """
+
+    noise_std: NonNegative = 0.0
+    resolution: NonNegative = 0.0
+
+
+class PlantSimConfig(Frozen):
+    """All ``plant_sim`` parameters of a scenario."""
+
+    primary: PrimaryConfig = PrimaryConfig()
+    absorber: AbsorberConfig = AbsorberConfig()
+    excitation: ExcitationConfig = ExcitationConfig()
+    actuator: ActuatorConfig = ActuatorConfig()
+    sensor: SensorConfig = SensorConfig()
+    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    duration: Positive = 50.0
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    mode: Literal['lockstep', 'realtime'] = 'lockstep'
+
+    @field_validator('duration')
+    @classmethod
+    def _not_absurd(cls, value: float) -> float:
+        if value > 1.0e7:
+            msg = f'must be at most 1e7 s (got {value})'
+            raise ValueError(msg)
+        return value
+
+    @property
+    def sample_period(self) -> float:
+        """T = 1 / sample_rate_hz [s]."""
+        return 1.0 / self.sample_rate_hz
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples in ``duration`` (k = 0 .. n_samples - 1)."""
+        return int(round(self.duration * self.sample_rate_hz))
