@@ -1,0 +1,121 @@
+"""Validated configuration of the adaptation supervisor (``adaptation_supervisor``)."""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Annotated
+
+from dr_plant_sim.config import AbsorberConfig, Frozen, PrimaryConfig
+from pydantic import Field, model_validator
+
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Strategy(str, Enum):
+    """How the supervisor corrects the pair after the nominal DR is on."""
+
+    RECURSIVE = 'recursive'  #: the generalized recursive correction, eqs. (18)-(28)
+    SINGLE_STEP = 'single_step'  #: the Hosek-Olgac baseline (11), applied once
+    OFF = 'off'  #: nominal DR only, no correction
+
+
+class NominalConfig(Frozen):
+    """The nominal (hat) values the controller is tuned with (physics reference Sec. 3).
+
+    ``frequency_hz = 0`` means: detect the excitation frequency from the measurements.
+    The nominal primary is used only for the spectrum of (5), i.e. for T_c from (29).
+    """
+
+    absorber_mass: Positive = 0.52
+    absorber_stiffness: NonNegative = 780.0
+    absorber_damping: NonNegative = 1.3
+    ground_stiffness: NonNegative = 45.0
+    ground_damping: NonNegative = 0.25
+    frequency_hz: Annotated[float, Field(ge=0.0, le=1.0e5, allow_inf_nan=False)] = 7.53
+    primary: PrimaryConfig = PrimaryConfig()
+
+    @property
+    def absorber(self) -> AbsorberConfig:
+        """The nominal absorber as an :class:`AbsorberConfig`."""
+        return AbsorberConfig(
+            mass=self.absorber_mass,
+            stiffness=self.absorber_stiffness,
+            damping=self.absorber_damping,
+            ground_stiffness=self.ground_stiffness,
+            ground_damping=self.ground_damping,
+        )
+
+
+class ScheduleConfig(Frozen):
+    """When the nominal DR is switched on and when corrections start [s]."""
+
+    dr_on_time: NonNegative = 5.0
+    correction_start_time: NonNegative = 15.0
+
+    @model_validator(mode='after')
+    def _order(self) -> ScheduleConfig:
+        if not self.correction_start_time >= self.dr_on_time:
+            msg = (
+                'correction_start_time must be at least dr_on_time = '
+                f'{self.dr_on_time} s (got {self.correction_start_time})'
+            )
+            raise ValueError(msg)
+        return self
+
+
+class CorrectionConfig(Frozen):
+    """The correction strategy, its data window and the gap between steps."""
+
+    strategy: Strategy = Strategy.RECURSIVE
+    #: N_c: whole nominal periods per data window (eq. 22).
+    cycles_per_window: Annotated[int, Field(ge=1, le=1000)] = 3
+    #: T_c [s]; 0 = from eq. (29) for the pair in force.
+    interval: NonNegative = 5.0
+    #: Stop after this many applied steps (0 = no limit).
+    max_steps: Annotated[int, Field(ge=0)] = 0
+
+
+class ThresholdsConfig(Frozen):
+    """The checks (29)-(32) and the convergence test."""
+
+    #: eps of T_s = ln(eps)/sigma (29): the fraction of a transient left.
+    settle_fraction: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.02
+    #: (30): RMSE between the last two cycles of x_p relative to their RMS, at most this.
+    steady_state: Positive = 0.05
+    #: (31): RMS(x_p) / RMS(x_a) at most this for the main terms to dominate.
+    upper: Positive = 1.0
+    #: (32): RMS(x_p) [m] at least this; below, noise dominates and corrections hold.
+    lower: NonNegative = 0.0
+    #: Converged when max(|dk|/k^, |dc|/c^) is below this (0 = never declared).
+    converged_step: NonNegative = 0.0
+
+
+class SafetyConfig(Frozen):
+    """The supervisory routine that stops a diverging loop (sets ``enabled = false``)."""
+
+    #: |x_p| or |x_a| above this [m] stops the DR (0 = no bound).
+    max_displacement: NonNegative = 0.05
+    #: RMS(x_p) over consecutive windows growing at every window by this total factor...
+    growth_factor: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 3.0
+    #: ...over this many consecutive windows stops the DR.
+    growth_windows: Annotated[int, Field(ge=2, le=1000)] = 4
+
+
+class DetectionConfig(Frozen):
+    """Frequency detection, used when ``nominal.frequency_hz`` is 0."""
+
+    #: Length of the signal used for detection [s].
+    window: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 2.0
+
+
+class SupervisorConfig(Frozen):
+    """All ``adaptation_supervisor`` parameters of a scenario."""
+
+    nominal: NominalConfig = NominalConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
+    correction: CorrectionConfig = CorrectionConfig()
+    thresholds: ThresholdsConfig = ThresholdsConfig()
+    safety: SafetyConfig = SafetyConfig()
+    detection: DetectionConfig = DetectionConfig()
+    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0

@@ -1,0 +1,126 @@
+"""Scenario files: ROS 2 parameter files that configure all three nodes at once.
+
+A scenario is a YAML file in the form ``<node>: {ros__parameters: {...}}`` with the
+sections ``plant_sim``, ``dr_controller`` and ``adaptation_supervisor`` (a leading
+``/`` and the ``/**`` wildcard section are understood, as by ``--params-file``). The
+same file is passed to the nodes with ``--ros-args --params-file`` and to the offline
+tools. It is validated once, here; every error names the dotted field and the range.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+from dr_controller.config import ControllerConfig
+from dr_controller.parameters import ParameterError, flatten, unflatten, validate
+from dr_plant_sim.config import PlantSimConfig
+
+from .config import SupervisorConfig
+
+PLANT_NODE = 'plant_sim'
+CONTROLLER_NODE = 'dr_controller'
+SUPERVISOR_NODE = 'adaptation_supervisor'
+NODES = (PLANT_NODE, CONTROLLER_NODE, SUPERVISOR_NODE)
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unreadable or one of its values is out of range."""
+
+
+class Scenario(NamedTuple):
+    """The validated configuration of one experiment."""
+
+    plant: PlantSimConfig
+    controller: ControllerConfig
+    supervisor: SupervisorConfig
+    document: dict[str, Any]  #: the parameter file as parsed (with overrides applied)
+    source: str  #: where it came from (a path or a description)
+
+
+def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
+    """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own)."""
+    merged: dict[str, Any] = {}
+    for key in ('/**', node, f'/{node}'):
+        section = document.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, Mapping) or not isinstance(
+                section.get('ros__parameters', {}), Mapping):
+            msg = f'{key}: expected a mapping with a ros__parameters mapping'
+            raise ScenarioError(msg)
+        merged.update(flatten(section.get('ros__parameters', {})))
+    return unflatten(merged)
+
+
+def scenario_from_document(document: Mapping[str, Any], source: str = '<document>') -> Scenario:
+    """Validate a parsed parameter file; raise :class:`ScenarioError` naming fields."""
+    if not isinstance(document, Mapping):
+        msg = f'{source}: a scenario must be a mapping of node names to ros__parameters'
+        raise ScenarioError(msg)
+    unknown = sorted(set(document) - {*NODES, *(f'/{n}' for n in NODES), '/**'})
+    if unknown:
+        msg = f'{source}: unknown node section(s) {unknown}; expected {list(NODES)}'
+        raise ScenarioError(msg)
+    try:
+        plant = validate(PlantSimConfig, node_parameters(document, PLANT_NODE),
+                         f'{PLANT_NODE}.')
+        controller = validate(ControllerConfig, node_parameters(document, CONTROLLER_NODE),
+                              f'{CONTROLLER_NODE}.')
+        supervisor = validate(SupervisorConfig, node_parameters(document, SUPERVISOR_NODE),
+                              f'{SUPERVISOR_NODE}.')
+    except ParameterError as err:
+        raise ScenarioError(f'{source}: {err}') from None
+    rates = {PLANT_NODE: plant.sample_rate_hz, CONTROLLER_NODE: controller.sample_rate_hz,
+             SUPERVISOR_NODE: supervisor.sample_rate_hz}
+    if len(set(rates.values())) != 1:
+        msg = f'{source}: sample_rate_hz must be the same in every section (got {rates})'
+        raise ScenarioError(msg)
+    period = 1.0 / plant.sample_rate_hz
+    frequency = supervisor.nominal.frequency_hz
+    # The smallest positive delay of (8) is below one period 1/f^.
+    longest = 1.0 / frequency if frequency > 0 else 0.0
+    if frequency > 0 and not controller.max_delay >= longest + period:
+        msg = (f'{source}: {CONTROLLER_NODE}.max_delay must be at least one nominal period '
+               f'plus a sample ({longest + period:.4g} s) to hold every tuned delay '
+               f'(got {controller.max_delay})')
+        raise ScenarioError(msg)
+    return Scenario(plant, controller, supervisor, copy.deepcopy(dict(document)), source)
+
+
+def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Read and validate a scenario file, with ``node.dotted.name=value`` overrides."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except OSError as err:
+        msg = f'{path}: cannot read the scenario ({err.strerror})'
+        raise ScenarioError(msg) from err
+    except yaml.YAMLError as err:
+        msg = f'{path}: not valid YAML ({err})'
+        raise ScenarioError(msg) from err
+    document = apply_overrides(document or {}, overrides)
+    return scenario_from_document(document, str(path))
+
+
+def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Return a copy of ``document`` with ``node.dotted.name=value`` items set.
+
+    The value is parsed as YAML (``1e-6``, ``true``, ``[1, 2]``, ``recursive``).
+    """
+    result = copy.deepcopy(dict(document))
+    for item in overrides:
+        name, sep, text = item.partition('=')
+        node, dot, dotted = name.strip().partition('.')
+        if not sep or not dot or node not in NODES or not dotted:
+            msg = (f'override {item!r}: expected NODE.name=value with NODE one of '
+                   f'{list(NODES)}')
+            raise ScenarioError(msg)
+        section = result.setdefault(node, {}).setdefault('ros__parameters', {})
+        flat = flatten(section)
+        flat[dotted] = yaml.safe_load(text)
+        result[node]['ros__parameters'] = unflatten(flat)
+    return result

@@ -1,0 +1,388 @@
+"""The supervisor state machine of the adaptive DR (the flow chart, paper Fig. 2).
+
+One object that the ROS node, the offline runner and the replay tool all drive. It is
+event-driven: it names the next sample it wants to look at (``next_event_sample``);
+the driver calls :meth:`Supervisor.on_event` with the most recent samples up to and
+including that one, and applies the returned pair from the *next* sample on. Between
+events nothing needs to be computed, so a driver may run thousands of samples in a
+tight loop.
+
+Events are: monitoring (every data window: the safety routine and the status), the
+switch-on of the nominal DR (``schedule.dr_on_time``) and the correction attempts
+(from ``schedule.correction_start_time``, then every T_c (29)). A correction attempt
+runs the checks (30)-(32), measures G^ (22) and applies the recursive step (28), (18),
+(20) or the single-step baseline (11).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum, IntEnum
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .config import Strategy, SupervisorConfig
+from .correction import (
+    cycle_mismatch,
+    measured_transfer,
+    recursive_step,
+    rms,
+    single_step,
+)
+
+
+class State(IntEnum):
+    """Supervisor states; the values are those of ``dr_interfaces/AdaptationStatus``."""
+
+    PASSIVE = 0  #: before the DR is switched on (g = 0)
+    WAITING_STEADY_STATE = 1  #: waiting for T_c or for the steady-state check (30)
+    CORRECTING = 2  #: a correction step was applied at this event
+    HOLDING = 3  #: holding the pair: validity check (31) failed, or no steps left
+    HOLDING_NOISE_FLOOR = 4  #: RMS(x_p) below the lower threshold (32)
+    INOPERABLE = 5  #: the step was not a number (no excitation, G^ = 0 or inf)
+    CONVERGED = 6  #: the step became negligible; holding and monitoring
+    SAFETY_STOP = 7  #: divergence detected, DR disabled
+    OFF = 8  #: strategy ``off``: the nominal DR without corrections
+
+
+class EventKind(str, Enum):
+    """Why the supervisor looked at the data."""
+
+    MONITOR = 'monitor'
+    DR_ON = 'dr_on'
+    CORRECTION = 'correction'
+
+
+class Decision(NamedTuple):
+    """What the supervisor decided at one event (one ``AdaptationStatus``)."""
+
+    sample: int  #: the last sample the decision used; a new pair applies from sample + 1
+    time: float  #: sample / f_s [s]
+    kind: EventKind
+    state: State
+    reason: str
+    step: int  #: correction steps applied so far
+    gain: float  #: g in force after the decision [N/m]
+    delay: float  #: tau in force after the decision [s]
+    enabled: bool  #: False after a safety stop
+    pair_changed: bool  #: the driver must apply (gain, delay, enabled) from sample + 1
+    k_hat: float  #: k^ in force [N/m]
+    c_hat: float  #: c^ in force [N s/m]
+    dk: float  #: this event's dk [N/m] (NaN if no step was computed)
+    dc: float  #: this event's dc [N s/m] (NaN if no step was computed)
+    g_measured: complex  #: G^ (22), NaN if not measured
+    rms_x_p: float  #: RMS of x_p over the window [m]
+    rms_x_a: float  #: RMS of x_a over the window [m]
+    frequency_hz: float  #: f^ in use (nominal or detected), NaN before detection
+    next_event_sample: int  #: -1 when no further event is wanted
+
+
+NAN_COMPLEX = complex(math.nan, math.nan)
+
+
+class Supervisor:
+    """The adaptation supervisor: schedule, checks, correction steps, safety routine.
+
+    Parameters
+    ----------
+    config : SupervisorConfig
+        Nominal values, schedule, strategy, thresholds, safety and detection settings.
+    """
+
+    def __init__(self, config: SupervisorConfig) -> None:
+        self.config = config
+        self.sample_rate_hz = config.sample_rate_hz
+        nominal = config.nominal
+        self.k_hat = nominal.absorber_stiffness + nominal.ground_stiffness  # k^(0)
+        self.c_hat = nominal.absorber_damping + nominal.ground_damping  # c^(0)
+        self.frequency_hz = nominal.frequency_hz if nominal.frequency_hz > 0 else math.nan
+        self.gain = 0.0
+        self.delay = 0.0
+        self.enabled = True
+        self.state = State.PASSIVE
+        self.step = 0
+        fs = self.sample_rate_hz
+        self._dr_on_sample: int | None = max(0, round(config.schedule.dr_on_time * fs) - 1)
+        self._correction_sample: int | None = None
+        self._correction_start = max(
+            self._dr_on_sample + 1, round(config.schedule.correction_start_time * fs) - 1)
+        self._last_event = -1
+        self._growth: list[float] = []
+        self._detection_samples = max(8, round(config.detection.window * fs))
+        self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
+
+    # ----------------------------------------------------------------- sizes
+    def _period_samples(self) -> float:
+        """One nominal period f_s / f^ in samples (NaN before detection)."""
+        return self.sample_rate_hz / self.frequency_hz
+
+    def _window_samples(self) -> int:
+        """N_c nominal periods in samples: the data window of (22)."""
+        return max(1, round(self.config.correction.cycles_per_window * self._period_samples()))
+
+    def _monitor_spacing(self) -> int:
+        if math.isnan(self.frequency_hz):
+            return self._detection_samples
+        return self._window_samples()
+
+    @property
+    def history_length(self) -> int:
+        """How many of the most recent samples :meth:`on_event` may need."""
+        needed = self._detection_samples
+        if not math.isnan(self.frequency_hz):
+            needed = max(needed, self._window_samples(),
+                         2 * math.ceil(self._period_samples()) + 2)
+        return needed
+
+    # ----------------------------------------------------------------- events
+    def on_event(self, sample: int, x_p: ArrayLike, x_a: ArrayLike) -> Decision:
+        """Decide at ``sample`` from the most recent samples of x_p and x_a [m].
+
+        Parameters
+        ----------
+        sample : int
+            Must equal :attr:`next_event_sample`.
+        x_p, x_a : array_like
+            The newest ``min(history_length, sample + 1)`` measured samples, the last one
+            being ``sample``.
+
+        Returns
+        -------
+        Decision
+            If ``pair_changed``, the driver applies ``(gain, delay, enabled)`` from
+            ``sample + 1``.
+        """
+        if sample != self.next_event_sample:
+            msg = f'event at sample {sample}, but the next event is {self.next_event_sample}'
+            raise ValueError(msg)
+        xp = np.asarray(x_p, dtype=float)
+        xa = np.asarray(x_a, dtype=float)
+        expected = min(self.history_length, sample + 1)
+        if xp.shape != (expected,) or xa.shape != (expected,):
+            msg = (f'on_event needs the newest {expected} samples of x_p and x_a '
+                   f'(got {xp.shape} and {xa.shape})')
+            raise ValueError(msg)
+        since_last = min(expected, sample - self._last_event)
+        self._last_event = sample
+        if not (np.all(np.isfinite(xp[-since_last:])) and np.all(np.isfinite(xa[-since_last:]))):
+            return self._finish(sample, EventKind.MONITOR, self.state,
+                                'non-finite sample in the data; holding the pair',
+                                rms_p=math.nan, rms_a=math.nan)
+        bound = self.config.safety.max_displacement
+        peak = max(float(np.max(np.abs(xp[-since_last:]))),
+                   float(np.max(np.abs(xa[-since_last:]))))
+        if bound > 0 and peak > bound:
+            return self._safety_stop(
+                sample, f'displacement {peak:.3g} m above the bound {bound:.3g} m')
+        if sample == self._dr_on_sample:
+            return self._switch_on(sample, xp, xa)
+        if sample == self._correction_sample:
+            return self._correct(sample, xp, xa)
+        return self._monitor(sample, xp, xa)
+
+    def _windows(self, xp: np.ndarray, xa: np.ndarray) -> tuple[float, float]:
+        n = min(xp.size, self._window_samples())
+        return rms(xp[-n:]), rms(xa[-n:])
+
+    def _monitor(self, sample: int, xp: np.ndarray, xa: np.ndarray) -> Decision:
+        if math.isnan(self.frequency_hz):
+            rms_p, rms_a = rms(xp), rms(xa)
+        else:
+            rms_p, rms_a = self._windows(xp, xa)
+        reason = 'monitoring'
+        if self.gain != 0 and self.enabled:
+            self._growth.append(rms_p)
+            safety = self.config.safety
+            recent = self._growth[-safety.growth_windows:]
+            growing = len(recent) == safety.growth_windows and all(
+                b > a for a, b in zip(recent, recent[1:], strict=False))
+            if (growing and recent[0] > 0 and recent[-1] / recent[0] >= safety.growth_factor
+                    and rms_p > self.config.thresholds.lower):
+                return self._safety_stop(
+                    sample, f'RMS(x_p) grew {recent[-1] / recent[0]:.3g}x over '
+                    f'{safety.growth_windows} consecutive windows')
+        return self._finish(sample, EventKind.MONITOR, self.state, reason, rms_p=rms_p,
+                            rms_a=rms_a)
+
+    def _switch_on(self, sample: int, xp: np.ndarray, xa: np.ndarray) -> Decision:
+        self._dr_on_sample = None
+        if math.isnan(self.frequency_hz):
+            detected = self._detect(xp)
+            if detected is not None:
+                self._dr_on_sample = sample + self._monitor_spacing()
+                return self._finish(sample, EventKind.DR_ON, State.INOPERABLE,
+                                    f'cannot switch the DR on: {detected}',
+                                    rms_p=rms(xp), rms_a=rms(xa))
+        self.gain, self.delay = self._tuned()
+        self._growth.clear()
+        strategy = self.config.correction.strategy
+        if strategy is Strategy.OFF:
+            state, reason = State.OFF, 'nominal DR on (strategy off: no corrections)'
+        else:
+            state, reason = State.WAITING_STEADY_STATE, 'nominal DR on'
+            self._correction_sample = max(self._correction_start, sample + 1)
+        rms_p, rms_a = self._windows(xp, xa)
+        return self._finish(sample, EventKind.DR_ON, state, reason, rms_p=rms_p,
+                            rms_a=rms_a, changed=True)
+
+    def _detect(self, signal: np.ndarray) -> str | None:
+        """Detect f^ from ``signal``; return an error text instead of raising."""
+        from .frequency import detect_frequency
+
+        data = signal[-self._detection_samples:]
+        try:
+            estimate = detect_frequency(data, self.sample_rate_hz)
+        except ValueError as err:
+            return f'frequency detection failed: {err}'
+        if not estimate.frequency_hz > 0:
+            return f'frequency detection gave {estimate.frequency_hz} Hz'
+        self.frequency_hz = float(estimate.frequency_hz)
+        if self.history_length > self._detection_samples:
+            self.frequency_hz = math.nan
+            msg = (f'detection.window {self.config.detection.window} s is shorter than '
+                   f'{self.config.correction.cycles_per_window} cycles at '
+                   f'{estimate.frequency_hz:.4g} Hz')
+            return msg
+        return None
+
+    def _tuned(self) -> tuple[float, float]:
+        """(g_n, tau_n) from (8) with m^_a, k^, c^ and f^ (eq. 20)."""
+        from .tuning import tuned_pair
+
+        pair = tuned_pair(self.config.nominal.absorber_mass, self.k_hat, self.c_hat,
+                          self.frequency_hz)
+        return float(pair.gain), float(pair.delay)
+
+    def _interval_samples(self) -> int:
+        """T_c in samples: the configured interval, or T_s + T_d from (29)."""
+        interval = self.config.correction.interval
+        if interval == 0:
+            from .spectrum import correction_interval, coupled_spectrum, settling_time
+
+            nominal = self.config.nominal
+            spectrum = coupled_spectrum(nominal.primary, nominal.absorber, self.gain,
+                                        self.delay)
+            settle = settling_time(spectrum.spectral_abscissa,
+                                   self.config.thresholds.settle_fraction)
+            if not math.isfinite(settle):
+                # The nominal model calls the pair in force unstable; the safety routine
+                # watches the real loop, so only wait long enough to see it.
+                settle = 10.0 * self.config.correction.cycles_per_window / self.frequency_hz
+            interval = correction_interval(settle, self.config.correction.cycles_per_window,
+                                           self.frequency_hz)
+        return max(1, round(interval * self.sample_rate_hz))
+
+    def _correct(self, sample: int, xp: np.ndarray, xa: np.ndarray) -> Decision:
+        config = self.config
+        kind = EventKind.CORRECTION
+        if config.nominal.frequency_hz == 0:
+            failure = self._detect(xa)
+            if failure is not None:
+                self._correction_sample = sample + self._monitor_spacing()
+                return self._finish(sample, kind, State.INOPERABLE, failure,
+                                    rms_p=rms(xp), rms_a=rms(xa))
+        rms_p, rms_a = self._windows(xp, xa)
+        period = self._period_samples()
+        mismatch = cycle_mismatch(xp[-(2 * math.ceil(period) + 2):], period)
+        thresholds = config.thresholds
+        if not mismatch <= thresholds.steady_state:
+            self._correction_sample = sample + max(1, round(period))
+            return self._finish(
+                sample, kind, State.WAITING_STEADY_STATE,
+                f'not in steady state: cycle mismatch {mismatch:.3g} > '
+                f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
+        self._correction_sample = sample + self._interval_samples()
+        if rms_p < thresholds.lower:
+            return self._finish(
+                sample, kind, State.HOLDING_NOISE_FLOOR,
+                f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)',
+                rms_p=rms_p, rms_a=rms_a)
+        if not rms_p <= thresholds.upper * rms_a:
+            return self._finish(
+                sample, kind, State.HOLDING,
+                f'RMS(x_p)/RMS(x_a) = {rms_p / rms_a:.3g} above {thresholds.upper:.3g} (31)',
+                rms_p=rms_p, rms_a=rms_a)
+        window = self._window_samples()
+        g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
+                                       self.frequency_hz)
+        nominal = config.nominal
+        if config.correction.strategy is Strategy.SINGLE_STEP:
+            result = single_step(g_measured, self.gain, self.delay, nominal.absorber_mass,
+                                 nominal.ground_stiffness, nominal.ground_damping,
+                                 self.frequency_hz)
+        else:
+            result = recursive_step(g_measured, self.k_hat, self.c_hat,
+                                    nominal.absorber_stiffness, nominal.absorber_damping,
+                                    self.frequency_hz)
+        values = (result.k_hat, result.c_hat, result.dk, result.dc)
+        if not all(math.isfinite(v) for v in values):
+            return self._finish(sample, kind, State.INOPERABLE,
+                                'the step is not a number (no excitation? G^ = 0 or inf)',
+                                rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
+                                dk=result.dk, dc=result.dc)
+        relative_step = max(abs(result.dk) / abs(self.k_hat), abs(result.dc) / abs(self.c_hat))
+        if relative_step < thresholds.converged_step:
+            return self._finish(
+                sample, kind, State.CONVERGED,
+                f'step {relative_step:.3g} relative, below {thresholds.converged_step:.3g}',
+                rms_p=rms_p, rms_a=rms_a, g_measured=g_measured, dk=result.dk, dc=result.dc)
+        previous = (self.k_hat, self.c_hat)
+        self.k_hat, self.c_hat = result.k_hat, result.c_hat  # (18)
+        try:
+            gain, delay = self._tuned()  # (20)
+        except ValueError as err:
+            self.k_hat, self.c_hat = previous
+            return self._finish(sample, kind, State.INOPERABLE, f'cannot retune: {err}',
+                                rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
+                                dk=result.dk, dc=result.dc)
+        self.gain, self.delay = gain, delay
+        self.step += 1
+        self._growth.clear()
+        max_steps = config.correction.max_steps
+        reason = f'step {self.step}: dk = {result.dk:.4g} N/m, dc = {result.dc:.4g} N s/m'
+        if config.correction.strategy is Strategy.SINGLE_STEP or (
+                max_steps and self.step >= max_steps):
+            self._correction_sample = None
+            reason += ' (last step)'
+        else:
+            self._correction_sample = sample + self._interval_samples()
+        return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
+                            g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
+
+    def _safety_stop(self, sample: int, why: str) -> Decision:
+        self.enabled = False
+        self._dr_on_sample = None
+        self._correction_sample = None
+        return self._finish(sample, EventKind.MONITOR, State.SAFETY_STOP,
+                            f'safety stop: {why}', rms_p=math.nan, rms_a=math.nan,
+                            changed=True, final=True)
+
+    def _finish(self, sample: int, kind: EventKind, state: State, reason: str, *,
+                rms_p: float, rms_a: float, g_measured: complex = NAN_COMPLEX,
+                dk: float = math.nan, dc: float = math.nan, changed: bool = False,
+                final: bool = False) -> Decision:
+        """Record the new state, schedule the next event and build the decision."""
+        if state is State.CORRECTING and self._correction_sample is None:
+            self.state = State.HOLDING  # what the monitors report after the last step
+        elif state is State.CORRECTING:
+            self.state = State.WAITING_STEADY_STATE
+        else:
+            self.state = state
+        if final:
+            next_event = -1
+        else:
+            candidates = [sample + self._monitor_spacing()]
+            if self._dr_on_sample is not None:
+                candidates.append(self._dr_on_sample)
+            if self._correction_sample is not None:
+                candidates.append(self._correction_sample)
+            next_event = min(candidates)
+        self.next_event_sample = next_event
+        return Decision(
+            sample=sample, time=sample / self.sample_rate_hz, kind=kind, state=state,
+            reason=reason, step=self.step, gain=self.gain, delay=self.delay,
+            enabled=self.enabled, pair_changed=changed, k_hat=self.k_hat, c_hat=self.c_hat,
+            dk=dk, dc=dc, g_measured=g_measured, rms_x_p=rms_p, rms_x_a=rms_a,
+            frequency_hz=self.frequency_hz, next_event_sample=next_event)

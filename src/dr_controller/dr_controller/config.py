@@ -1,0 +1,36 @@
+"""Validated configuration of the delayed-feedback controller (``dr_controller`` node)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class ControllerConfig(BaseModel):
+    """Parameters of the controller u = g x_a(t - tau) (eq. 2).
+
+    ``gain`` [N/m] and ``delay`` [s] are the pair in force at start (the supervisor
+    changes them at run time); ``max_force`` [N] saturates the command (0 = no limit);
+    ``max_delay`` [s] sizes the delay buffer; ``watchdog_timeout`` [s] of wall time
+    without a sample makes the node output zero.
+    """
+
+    model_config = ConfigDict(frozen=True, extra='forbid')
+
+    gain: Annotated[float, Field(ge=-1.0e7, le=1.0e7, allow_inf_nan=False)] = 0.0
+    delay: NonNegative = 0.0
+    enabled: bool = True
+    max_force: NonNegative = 0.0
+    max_delay: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 1.0
+    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    watchdog_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 0.5
+
+    @model_validator(mode='after')
+    def _delay_fits_buffer(self) -> ControllerConfig:
+        if not self.delay <= self.max_delay:
+            msg = f'delay must be at most max_delay = {self.max_delay} s (got {self.delay})'
+            raise ValueError(msg)
+        return self
