@@ -1,0 +1,1 @@
+"""Tuning, spectrum, correction, the supervisor state machine and the dr-* tools."""

@@ -1,0 +1,1 @@
+"""Delayed-resonator feedback law and the dr_controller node."""

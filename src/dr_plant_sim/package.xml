@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>dr_plant_sim</name>
+  <version>0.1.0</version>
+  <description>Sampled-data simulator of the primary structure with the delayed-resonator absorber (ROS-free core) and its ROS 2 node plant_sim.</description>
+  <maintainer email="maintainers@adaptive-dr.invalid">adaptive-dr maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>dr_interfaces</exec_depend>
+  <exec_depend>dr_controller</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-pydantic</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
