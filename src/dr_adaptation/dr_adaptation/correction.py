@@ -138,5 +138,5 @@ def cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:
     before = np.interp(positions, np.arange(x.size), x)
     scale = math.sqrt(0.5 * (np.mean(last * last) + np.mean(before * before)))
     if scale == 0:
-        return math.nan
+        return 0.0  # a signal that is zero throughout is perfectly periodic
     return float(np.sqrt(np.mean((last - before) ** 2)) / scale)

@@ -1,0 +1,209 @@
+"""The supervisor state machine fed synthetic steady-state responses.
+
+The responses are closed forms: x_p = A cos(w t), x_a = Re(G A e^{j w t}) with G from
+(15) for the pair in force, so every decision can be checked against (8), (18), (28).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from dr_adaptation.config import SupervisorConfig
+from dr_adaptation.supervisor import EventKind, State, Supervisor
+from dr_adaptation.tuning import tuned_pair
+
+FS = 1000.0
+F_HAT = 8.0  # 125 samples a period: whole-cycle windows make (22) exact
+W = 2 * math.pi * F_HAT
+K_A, C_A = 780.0, 1.3  # nominal coupling, here equal to the real one
+K_REAL, C_REAL = 870.0, 1.75  # the absorber totals the loop really has (incl. errors)
+
+
+def config(**sections):
+    base = {
+        'sample_rate_hz': FS,
+        'nominal': {'absorber_mass': 0.52, 'absorber_stiffness': K_A, 'absorber_damping': C_A,
+                    'ground_stiffness': 45.0, 'ground_damping': 0.25, 'frequency_hz': F_HAT},
+        'schedule': {'dr_on_time': 5.0, 'correction_start_time': 15.0},
+        'correction': {'interval': 5.0, 'cycles_per_window': 3},
+        # x_a = G x_p grows without bound as G^ -> inf in these synthetic responses.
+        'safety': {'max_displacement': 0.0},
+    }
+    for name, values in sections.items():
+        base.setdefault(name, {}).update(values)
+    return SupervisorConfig.model_validate(base)
+
+
+def transfer(k_hat, c_hat, coupling=(K_A, C_A)):
+    """G of (15) when the controller is tuned with the totals k^, c^ (k_eq = k^)."""
+    return complex(coupling[0], W * coupling[1]) / complex(K_REAL - k_hat, W * (C_REAL - c_hat))
+
+
+def window(sup, sample, amplitude_p, g, frequency=F_HAT):
+    n = min(sup.history_length, sample + 1)
+    t = np.arange(sample + 1 - n, sample + 1) / FS
+    phasor = amplitude_p * np.exp(1j * 2 * math.pi * frequency * t)
+    return phasor.real, (g * phasor).real
+
+
+def drive(sup, until, amplitude_p=lambda s, k_hat, c_hat: 1e-4, g=None, coupling=(K_A, C_A)):
+    """Feed closed-form responses to every event up to sample ``until``."""
+    decisions = []
+    while 0 <= sup.next_event_sample <= until:
+        k = sup.next_event_sample
+        gk = transfer(sup.k_hat, sup.c_hat, coupling) if g is None else g
+        if sup.gain == 0:
+            gk = 1.0  # passive: the response does not matter for these checks
+        decisions.append(sup.on_event(k, *window(sup, k, amplitude_p(k, sup.k_hat, sup.c_hat),
+                                                  gk)))
+    return decisions
+
+
+def test_schedule_switches_on_at_dr_on_time_and_corrects_every_interval():
+    sup = Supervisor(config())
+    decisions = drive(sup, 30_000, coupling=(800.0, 1.5))
+    on = [d for d in decisions if d.kind is EventKind.DR_ON]
+    assert len(on) == 1 and on[0].sample == 4999 and on[0].pair_changed
+    nominal = tuned_pair(0.52, K_A + 45.0, C_A + 0.25, F_HAT)
+    assert (on[0].gain, on[0].delay) == pytest.approx((nominal.gain, nominal.delay), rel=1e-15)
+    steps = [d for d in decisions if d.kind is EventKind.CORRECTION]
+    assert [d.sample for d in steps] == [14999, 19999, 24999, 29999]
+    assert all(d.pair_changed and d.state is State.CORRECTING for d in steps)
+    # Monitoring events between them, one per data window, change nothing.
+    monitors = [d for d in decisions if d.kind is EventKind.MONITOR]
+    assert monitors and not any(d.pair_changed for d in monitors)
+
+
+def test_first_recursive_step_is_the_closed_form_and_retunes_with_8():
+    sup = Supervisor(config())
+    step = next(d for d in drive(sup, 15_000) if d.kind is EventKind.CORRECTION)
+    k0, c0 = K_A + 45.0, C_A + 0.25
+    # With the nominal coupling equal to the real one, (28) gives Dk, Dc exactly.
+    assert step.dk == pytest.approx(K_REAL - k0, rel=1e-9)
+    assert step.dc == pytest.approx(C_REAL - c0, rel=1e-9)
+    assert step.k_hat == pytest.approx(K_REAL, rel=1e-12)
+    expected = tuned_pair(0.52, step.k_hat, step.c_hat, F_HAT)
+    assert (step.gain, step.delay) == (expected.gain, expected.delay)
+    assert step.g_measured == pytest.approx(transfer(k0, c0), rel=1e-9)
+
+
+def test_noise_floor_holds_the_pair():
+    sup = Supervisor(config(thresholds={'lower': 1e-3}))
+    decisions = drive(sup, 16_000)
+    step = next(d for d in decisions if d.kind is EventKind.CORRECTION)
+    assert step.state is State.HOLDING_NOISE_FLOOR and not step.pair_changed
+    assert '(32)' in step.reason
+    on = next(d for d in decisions if d.kind is EventKind.DR_ON)
+    assert (step.gain, step.delay) == (on.gain, on.delay)
+
+
+def test_validity_check_31_holds_when_x_p_dominates():
+    sup = Supervisor(config(thresholds={'upper': 0.5}))
+    decisions = drive(sup, 16_000, g=complex(0.3, 0.1))
+    step = next(d for d in decisions if d.kind is EventKind.CORRECTION)
+    assert step.state is State.HOLDING and '(31)' in step.reason and not step.pair_changed
+
+
+def test_steady_state_check_30_waits_one_period_at_a_time():
+    sup = Supervisor(config())
+    drive(sup, 14_000)
+    # A response that grows by 20 % a cycle is not steady.
+    growing = []
+    while sup.next_event_sample <= 16_000:
+        k = sup.next_event_sample
+        n = min(sup.history_length, k + 1)
+        t = np.arange(k + 1 - n, k + 1) / FS
+        x = 1e-4 * np.exp(math.log(1.2) * F_HAT * (t - t[-1])) * np.cos(W * t)
+        growing.append(sup.on_event(k, x, 30 * x))
+    waits = [d for d in growing if d.kind is EventKind.CORRECTION]
+    assert waits[0].sample == 14999 and waits[0].state is State.WAITING_STEADY_STATE
+    assert waits[1].sample - waits[0].sample == 125  # one nominal period later
+    assert not any(d.pair_changed for d in waits)
+
+
+def test_no_excitation_makes_the_step_inoperable_and_holds():
+    sup = Supervisor(config())
+    decisions = drive(sup, 16_000, amplitude_p=lambda s, k, c: 0.0 if s > 10_000 else 1e-4)
+    step = next(d for d in decisions if d.kind is EventKind.CORRECTION)
+    assert step.state is State.INOPERABLE and not step.pair_changed
+    assert sup.next_event_sample > 0  # it keeps monitoring
+
+
+def test_growth_over_consecutive_windows_stops_the_dr():
+    sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4}))
+    decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (
+        1e-4 * 1.5 ** ((s - 5000) / 375) if s > 5000 else 1e-4))
+    stop = decisions[-1]
+    assert stop.state is State.SAFETY_STOP and not stop.enabled and stop.pair_changed
+    assert stop.next_event_sample == -1
+    assert 5000 < stop.sample < 5000 + 6 * 375
+
+
+def test_displacement_bound_stops_the_dr():
+    sup = Supervisor(config(safety={'max_displacement': 1e-3}))
+    decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: 2e-3 if s > 7000 else 1e-4)
+    assert decisions[-1].state is State.SAFETY_STOP
+    assert 'bound' in decisions[-1].reason
+
+
+def test_strategy_off_never_corrects():
+    sup = Supervisor(config(correction={'strategy': 'off'}))
+    decisions = drive(sup, 30_000)
+    assert not [d for d in decisions if d.kind is EventKind.CORRECTION]
+    assert decisions[-1].state is State.OFF
+
+
+def test_single_step_is_applied_once():
+    sup = Supervisor(config(correction={'strategy': 'single_step'}))
+    decisions = drive(sup, 40_000)
+    steps = [d for d in decisions if d.kind is EventKind.CORRECTION]
+    assert len(steps) == 1 and steps[0].pair_changed
+    assert decisions[-1].state is State.HOLDING
+
+
+def test_max_steps_limits_the_recursion():
+    sup = Supervisor(config(correction={'max_steps': 2}))
+    decisions = drive(sup, 40_000, coupling=(800.0, 1.5))
+    assert sum(d.pair_changed for d in decisions if d.kind is EventKind.CORRECTION) == 2
+
+
+def test_detected_frequency_is_used_when_the_nominal_one_is_zero():
+    sup = Supervisor(config(nominal={'frequency_hz': 0.0}))
+    true_f = 7.9
+    decisions = []
+    while sup.next_event_sample <= 5000:
+        k = sup.next_event_sample
+        decisions.append(sup.on_event(k, *window(sup, k, 1e-4, 1.0, frequency=true_f)))
+    on = decisions[-1]
+    assert on.kind is EventKind.DR_ON
+    assert on.frequency_hz == pytest.approx(true_f, rel=1e-6)
+    expected = tuned_pair(0.52, K_A + 45.0, C_A + 0.25, on.frequency_hz)
+    assert on.gain == pytest.approx(expected.gain, rel=1e-12)
+
+
+def test_event_contract_is_checked():
+    sup = Supervisor(config())
+    k = sup.next_event_sample
+    with pytest.raises(ValueError, match='next event'):
+        sup.on_event(k + 1, np.zeros(10), np.zeros(10))
+    with pytest.raises(ValueError, match='newest'):
+        sup.on_event(k, np.zeros(3), np.zeros(3))
+
+
+def test_recursion_converges_geometrically_and_then_holds_as_converged():
+    # With a real coupling (800, 1.5) unlike the nominal one (780, 1.3), the main terms
+    # are not exact: each step shrinks |Dk|, |Dc| by a constant factor (19).
+    sup = Supervisor(config(thresholds={'converged_step': 1e-9}, schedule={'dr_on_time': 1.0,
+                                                                          'correction_start_time': 2.0},
+                            correction={'interval': 1.0}))
+    decisions = drive(sup, 40_000, coupling=(800.0, 1.5))
+    steps = [d for d in decisions if d.kind is EventKind.CORRECTION]
+    errors = [abs(K_REAL - d.k_hat) for d in steps if d.state is State.CORRECTING]
+    assert len(errors) >= 3
+    ratios = [b / a for a, b in zip(errors, errors[1:])]
+    assert all(r < 0.1 for r in ratios)  # |1 - (780 + 8.2j)/(800 + 9.4j)| is about 0.03
+    held = [d for d in steps if d.state is State.CONVERGED]
+    assert held and not any(d.pair_changed for d in held)
+    assert steps.index(held[0]) == len(errors)
