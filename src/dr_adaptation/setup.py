@@ -1,7 +1,7 @@
 """Build script of the ament_python package dr_adaptation."""
 
-from glob import glob
 import os
+from glob import glob
 
 from setuptools import find_packages, setup
 
