@@ -72,11 +72,11 @@ def split_delay(delay_samples: float | FloatArray) -> tuple[object, object]:
 
 def interpolate_delayed(newer: Value, older: Value, alpha: Value | float) -> Value:
     """Linear interpolation ``(1 - alpha) newer + alpha older`` (x_a[k-n], x_a[k-n-1])."""
-    return (1.0 - alpha) * newer + alpha * older  # type: ignore[return-value]
+    return (1.0 - alpha) * newer + alpha * older
 
 
 def delayed_feedback(gain: Value | float, x_a_delayed: Value) -> Value:
-    """The delayed-resonator force u = g x_a(t - tau) (eq. 2) [N].
+    """Compute the delayed-resonator force u = g x_a(t - tau) (eq. 2) [N].
 
     Parameters
     ----------
@@ -85,7 +85,7 @@ def delayed_feedback(gain: Value | float, x_a_delayed: Value) -> Value:
     x_a_delayed : float or ndarray
         x_a(t - tau) [m].
     """
-    return gain * x_a_delayed  # type: ignore[return-value]
+    return gain * x_a_delayed
 
 
 @overload
@@ -324,17 +324,15 @@ class BatchDelayBuffer:
             raise DelayBufferError(msg)
         newest = self._newest
         uniform = isinstance(whole, (int, np.integer))
-        index = sample - whole
-        latest = int(index) if uniform else int(index.max())
+        index = sample - np.asarray(whole)
+        latest = int(index.max())
         if latest > newest:
             msg = (
                 f'x_a of sample {latest} is needed for sample {sample} '
                 f'but the newest pushed is {newest}'
             )
             raise DelayBufferError(msg)
-        oldest = latest if uniform else int(index.min())
-        if (alpha > 0.0).any():
-            oldest = int((index - (alpha > 0.0)).min())
+        oldest = int((index - (alpha > 0.0)).min())
         if oldest <= newest - self._capacity:
             msg = (
                 f'x_a of sample {oldest} is needed for sample {sample} but the buffer '
@@ -580,12 +578,12 @@ class DelayedFeedbackController:
 
     @property
     def gain(self) -> float:
-        """g in force [N/m]."""
+        """Gain g in force [N/m]."""
         return self._gain
 
     @property
     def delay(self) -> float:
-        """tau in force [s]."""
+        """Delay tau in force [s]."""
         return self._delay
 
     @property

@@ -144,7 +144,7 @@ class BatchSampledPlant:
         count = min(self._chunk_size, self._n_samples - first)
         n_scen = len(self._configs)
         parts = []
-        force = None
+        forces = []
         for basis in self._bases:
             samples = excitation_samples(
                 self._amplitude,
@@ -157,10 +157,9 @@ class BatchSampledPlant:
                 inputs_axis=1,
             )
             parts.append(samples.inputs)  # (count, n_inputs, S)
-            if force is None:
-                force = samples.force
+            forces.append(samples.force)
         self._inputs = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
-        self._force = force
+        self._force = forces[0]  # a sin(phi(t_k)): the same from every basis
         noise_p = np.zeros((count, n_scen))
         noise_a = np.zeros((count, n_scen))
         for s, rng in enumerate(self._rngs):

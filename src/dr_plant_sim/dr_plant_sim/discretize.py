@@ -156,7 +156,8 @@ def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArr
     block[:n, :n] = a
     block[:n, n:] = b
     block[n:, n:] = c
-    return scipy.linalg.expm(block * h)[:n, n:]
+    result: FloatArray = scipy.linalg.expm(block * h)[:n, n:]
+    return result
 
 
 def force_inputs(
@@ -236,7 +237,8 @@ def hermite_input(a: FloatArray, b_f: FloatArray, sample_period: float) -> Float
     x = _van_loan(a, b, chain, sample_period)
     factorials = np.array([math.factorial(i) for i in range(degree)], dtype=float)
     monomials = x * factorials
-    return monomials @ np.linalg.inv(_HERMITE_CONDITIONS)
+    result: FloatArray = monomials @ np.linalg.inv(_HERMITE_CONDITIONS)
+    return result
 
 
 def default_basis(excitation: ExcitationConfig) -> ExcitationBasis:
@@ -247,7 +249,7 @@ def default_basis(excitation: ExcitationConfig) -> ExcitationBasis:
 
 
 def sampled_map(config: PlantSimConfig, basis: ExcitationBasis | None = None) -> SampledMap:
-    """The sampled map of a scenario (computed once; a few matrix exponentials).
+    """Compute the sampled map of a scenario (once; a few matrix exponentials).
 
     Parameters
     ----------

@@ -103,7 +103,8 @@ class SampledPlant:
         # Two buffers w = [z, excitation inputs, F_a, F_b]; each step maps the current
         # one into the state part of the other (no copy, no allocation).
         self._buffers = (np.zeros(width), np.zeros(width))
-        self._views = tuple(memoryview(b) for b in self._buffers)
+        # Typed views: setting one element through them is ~2x cheaper than via numpy.
+        self._views = tuple(b.data.cast('B').cast('d') for b in self._buffers)
         self._outputs = (self._buffers[1][:n], self._buffers[0][:n])
         self._current = 0
         self._sample = 0
