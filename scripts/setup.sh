@@ -169,6 +169,11 @@ else
         >"$LOG_DIR/pip-requirements.log" 2>&1; then
         failed="$(grep -oE '(No matching distribution found for|Could not find a version that satisfies the requirement) [^ ]+' \
             "$LOG_DIR/pip-requirements.log" | head -n1 | awk '{print $NF}' || true)"
+        unreachable="$(grep -m1 -oE '(NewConnectionError|Connection refused|Temporary failure in name resolution|Name or service not known|Network is unreachable|timed out)[^)]*' \
+            "$LOG_DIR/pip-requirements.log" || true)"
+        if [ -n "$unreachable" ]; then
+            echo "setup.sh: pip could not reach a package index: $unreachable" >&2
+        fi
         if [ -n "$failed" ]; then
             die "pip could not download the requirement '$failed' (from $REQUIREMENTS)." \
                 "Check the network connection and the package index pip uses" \
