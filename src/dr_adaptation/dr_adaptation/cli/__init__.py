@@ -1,0 +1,1 @@
+"""Command-line tools of dr_adaptation (offline: no ROS needed)."""

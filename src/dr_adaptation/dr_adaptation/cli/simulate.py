@@ -1,0 +1,57 @@
+"""``dr-simulate SCENARIO.yaml --out DIR``: the experiment offline, no ROS.
+
+Runs the schedule (passive absorber, nominal DR from ``schedule.dr_on_time``,
+corrections from ``schedule.correction_start_time``), then writes ``DIR/summary.json``
+and the figures ``DIR/spectra.png`` (Fig. 3 analog) and ``DIR/time_histories.png``
+(Fig. 4 analog).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+
+from ..scenario import ScenarioError, load_scenario
+from .common import fail, output_dir, write_json
+from .report_text import print_summary, write_figures
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``dr-simulate``."""
+    parser = argparse.ArgumentParser(prog='dr-simulate', description=__doc__.splitlines()[0])
+    parser.add_argument('scenario', help='scenario file (ROS 2 parameter file)')
+    parser.add_argument('--out', required=True, help='output directory')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE.NAME=VALUE',
+                        help='override a parameter, e.g. adaptation_supervisor.correction.'
+                        'strategy=single_step (repeatable)')
+    parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
+    args = parser.parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario, args.set)
+    except ScenarioError as err:
+        fail(str(err))
+    out = output_dir(args.out)
+    from ..runner import run_scenario
+    from ..summary import experiment_summary
+
+    started = time.perf_counter()
+    record = run_scenario(scenario)
+    elapsed = time.perf_counter() - started
+    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                 record.decisions)
+    summary['run'] = {'tool': 'dr-simulate', 'scenario': scenario.source,
+                      'samples': int(record.time.size), 'compute_seconds': elapsed}
+    write_json(out / 'summary.json', summary)
+    print(f'dr-simulate: {record.time.size} samples of {scenario.source} in {elapsed:.3f} s')
+    print_summary(summary)
+    if not args.no_plots:
+        for path in write_figures(out, scenario.plant, summary, record.time, record.x_p,
+                                  record.x_a, record.gain, record.delay, record.decisions):
+            print(f'wrote {path}')
+    print(f'wrote {out / "summary.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

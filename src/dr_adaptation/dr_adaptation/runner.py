@@ -1,0 +1,135 @@
+"""The offline runner: plant, controller and supervisor in one loop, no ROS.
+
+The loop is the one the node graph runs, sample by sample: the plant is read at t_k,
+the controller pushes x_a and computes u_k with the pair in force, the plant holds u_k
+until t_{k+1}. When the supervisor asks for sample k it decides from the samples up to
+k, and a new pair applies from sample k + 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+from dr_controller.delay_law import DelayedFeedbackController
+from dr_plant_sim.batch import BatchSampledPlant
+from dr_plant_sim.sampled import SampledPlant
+from numpy.typing import NDArray
+
+from .scenario import Scenario
+from .supervisor import Decision, Supervisor
+
+FloatArray = NDArray[np.float64]
+#: Called now and then with (sample, n_samples, the latest decision or None).
+Progress = Callable[[int, int, Decision | None], None]
+
+
+class RunRecord(NamedTuple):
+    """Everything one run produced, per sample and per decision."""
+
+    sample_rate_hz: float
+    time: FloatArray  #: t_k [s]
+    x_p: FloatArray  #: measured x_p(t_k) [m]
+    x_a: FloatArray  #: measured x_a(t_k) [m]
+    excitation: FloatArray  #: f(t_k) [N]
+    u: FloatArray  #: commanded u_k [N]
+    gain: FloatArray  #: g in force at sample k [N/m]
+    delay: FloatArray  #: tau in force at sample k [s]
+    decisions: list[Decision]
+
+
+def run_scenario(scenario: Scenario, progress: Progress | None = None,
+                 progress_every: int = 1000) -> RunRecord:
+    """Run one scenario's schedule (passive, nominal DR, corrections) to its end.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The validated scenario.
+    progress : callable, optional
+        Called every ``progress_every`` samples with (sample, n_samples, last decision).
+    """
+    plant = SampledPlant(scenario.plant)
+    controller = DelayedFeedbackController(
+        scenario.controller.sample_rate_hz, scenario.controller.max_delay,
+        scenario.controller.max_force)
+    controller.set_pair(scenario.controller.gain, scenario.controller.delay)
+    controller.enabled = scenario.controller.enabled
+    supervisor = Supervisor(scenario.supervisor)
+    n = plant.n_samples
+    x_p, x_a, force, u, gain, delay = (np.empty(n) for _ in range(6))
+    decisions: list[Decision] = []
+    next_event = supervisor.next_event_sample
+    last: Decision | None = None
+    for k in range(n):
+        sample = plant.read()
+        x_p[k], x_a[k], force[k] = sample.x_p, sample.x_a, sample.excitation
+        controller.push(k, sample.x_a)
+        if k == next_event:
+            start = max(0, k + 1 - supervisor.history_length)
+            last = supervisor.on_event(k, x_p[start:k + 1], x_a[start:k + 1])
+            decisions.append(last)
+            if last.pair_changed:
+                controller.set_pair(last.gain, last.delay, from_sample=k + 1,
+                                    enabled=last.enabled)
+            next_event = last.next_event_sample
+        command = controller.command(k)
+        u[k], gain[k], delay[k] = command.u, command.gain, command.delay
+        plant.write(command.u)
+        if progress is not None and k % progress_every == 0:
+            progress(k, n, last)
+    time = np.arange(n) / plant.sample_rate_hz
+    return RunRecord(scenario.plant.sample_rate_hz, time, x_p, x_a, force, u, gain, delay,
+                     decisions)
+
+
+class BatchRecord(NamedTuple):
+    """Measured x_p of many scenarios [m], shape (S, n), and each one's decisions."""
+
+    sample_rate_hz: float
+    x_p: FloatArray
+    x_a: FloatArray
+    decisions: list[list[Decision]]
+
+
+def run_batch(scenarios: Sequence[Scenario]) -> BatchRecord:
+    """Run many scenarios at once, vectorised over scenarios.
+
+    The plant and the controller law advance all scenarios with one array operation per
+    sample; each scenario's supervisor is called only at its own events. All scenarios
+    must share the sample rate, the duration and the plant's number of DOFs.
+    """
+    if not scenarios:
+        msg = 'run_batch needs at least one scenario'
+        raise ValueError(msg)
+    plant = BatchSampledPlant([s.plant for s in scenarios])
+    count, n = len(scenarios), plant.n_samples
+    fs = plant.sample_rate_hz
+    supervisors = [Supervisor(s.supervisor) for s in scenarios]
+    x_p = np.zeros((count, n))
+    x_a = np.zeros((count, n))
+    gain = np.array([s.controller.gain for s in scenarios], dtype=float)
+    delay = np.array([s.controller.delay for s in scenarios], dtype=float)
+    enabled = np.array([s.controller.enabled for s in scenarios], dtype=bool)
+    max_force = np.array([s.controller.max_force for s in scenarios], dtype=float)
+    next_events = np.array([s.next_event_sample for s in supervisors])
+    decisions: list[list[Decision]] = [[] for _ in scenarios]
+    rows = np.arange(count)
+    from dr_controller.delay_law import batch_command
+
+    for k in range(n):
+        sample = plant.read()
+        x_p[:, k], x_a[:, k] = sample.x_p, sample.x_a
+        u = batch_command(x_a, rows, k, gain, delay * fs, enabled, max_force)
+        due = np.flatnonzero(next_events == k)  # their new pairs apply from k + 1
+        for i in due:
+            sup = supervisors[i]
+            start = max(0, k + 1 - sup.history_length)
+            decision = sup.on_event(k, x_p[i, start:k + 1], x_a[i, start:k + 1])
+            decisions[i].append(decision)
+            if decision.pair_changed:
+                gain[i], delay[i], enabled[i] = decision.gain, decision.delay, decision.enabled
+            next_events[i] = decision.next_event_sample
+        plant.write(u)
+    return BatchRecord(fs, x_p, x_a, decisions)
