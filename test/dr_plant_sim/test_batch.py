@@ -43,8 +43,35 @@ def scenarios() -> list[PlantSimConfig]:
     return out
 
 
-def test_batch_agrees_with_single_plants() -> None:
-    configs = scenarios()
+def shared_scenarios(groups: int) -> list[PlantSimConfig]:
+    """Build scenarios sharing the actuator delay, with ``groups`` distinct excitations."""
+    excitations = [
+        ExcitationConfig(amplitude=2.0, frequency_hz=7.5),
+        ExcitationConfig(amplitude=1.0, frequency_hz=9.0, sweep_rate_hz_per_s=0.5),
+    ]
+    return [
+        PlantSimConfig(
+            absorber=AbsorberConfig(stiffness=780.0 + 10.0 * i),
+            excitation=excitations[i % groups],
+            actuator=ActuatorConfig(gain_scale=0.95, extra_delay=0.8e-3, max_force=0.2),
+            sensor=SensorConfig(noise_std=1e-7),
+            duration=1.0,
+            seed=i,
+        )
+        for i in range(5)
+    ]
+
+
+SETS = {
+    'all differ': scenarios,
+    'shared excitation and delay': lambda: shared_scenarios(1),
+    'two excitation groups': lambda: shared_scenarios(2),
+}
+
+
+@pytest.mark.parametrize('name', list(SETS))
+def test_batch_agrees_with_single_plants(name: str) -> None:
+    configs = SETS[name]()
     batch = BatchSampledPlant(configs)
     singles = [SampledPlant(c) for c in configs]
     assert batch.n_scenarios == len(configs)

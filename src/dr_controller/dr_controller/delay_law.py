@@ -323,26 +323,29 @@ class BatchDelayBuffer:
             msg = f'no sample pushed yet (delayed value for sample {sample} requested)'
             raise DelayBufferError(msg)
         newest = self._newest
-        uniform = isinstance(whole, (int, np.integer))
-        index = sample - np.asarray(whole)
-        latest = int(index.max())
+        capacity = self._capacity
+        if isinstance(whole, (int, np.integer)):  # one delay split for all loops
+            latest = sample - int(whole)
+            oldest = latest - 1 if alpha.max() > 0.0 else latest
+        else:
+            index = sample - whole
+            latest = int(index.max())
+            oldest = int((index - (alpha > 0.0)).min())
         if latest > newest:
             msg = (
                 f'x_a of sample {latest} is needed for sample {sample} '
                 f'but the newest pushed is {newest}'
             )
             raise DelayBufferError(msg)
-        oldest = int((index - (alpha > 0.0)).min())
-        if oldest <= newest - self._capacity:
+        if oldest <= newest - capacity:
             msg = (
                 f'x_a of sample {oldest} is needed for sample {sample} but the buffer '
-                f'keeps only {self._capacity} samples (back to {newest - self._capacity + 1})'
+                f'keeps only {capacity} samples (back to {newest - capacity + 1})'
             )
             raise DelayBufferError(msg)
-        capacity = self._capacity
-        if uniform:
-            newer = self._values[index % capacity]
-            older = self._values[(index - 1) % capacity]
+        if isinstance(whole, (int, np.integer)):
+            newer = self._values[latest % capacity]
+            older = self._values[(latest - 1) % capacity]
         else:
             flat = self._values.reshape(-1)
             row = index % capacity

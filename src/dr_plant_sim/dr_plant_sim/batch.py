@@ -103,9 +103,22 @@ class BatchSampledPlant:
         self._delay_samples = np.array([m.delay_samples for m in self._maps], dtype=np.int64)
         self._uniform_delay = bool((self._delay_samples == self._delay_samples[0]).all())
         self._history = int(self._delay_samples.max()) + 2
-        self._amplitude = np.array([c.excitation.amplitude for c in configs])
-        self._frequency = np.array([c.excitation.frequency_hz for c in configs])
-        self._sweep = np.array([c.excitation.sweep_rate_hz_per_s for c in configs])
+        # The excitation is evaluated once per distinct (a, f_0, rho): scenarios that
+        # share it (the usual case) share its sines and cosines.
+        excitation = np.array(
+            [
+                (e.amplitude, e.frequency_hz, e.sweep_rate_hz_per_s)
+                for e in (c.excitation for c in configs)
+            ]
+        )
+        distinct, inverse = np.unique(excitation, axis=0, return_inverse=True)
+        self._amplitude, self._frequency, self._sweep = distinct.T.copy()
+        self._excitation_index: NDArray[np.intp] | None = None
+        if 1 < len(distinct) < n_scen:
+            self._excitation_index = inverse.reshape(-1)
+        elif len(distinct) == n_scen:
+            # All distinct: keep the scenarios' own order (np.unique sorted them).
+            self._amplitude, self._frequency, self._sweep = excitation.T.copy()
         self._gain_scale = np.array([c.actuator.gain_scale for c in configs])
         self._max_force = np.array([c.actuator.max_force for c in configs])
         self._limited = self._max_force > 0.0
@@ -156,10 +169,13 @@ class BatchSampledPlant:
                 count,
                 inputs_axis=1,
             )
-            parts.append(samples.inputs)  # (count, n_inputs, S)
+            parts.append(samples.inputs)  # (count, n_inputs, distinct excitations)
             forces.append(samples.force)
         self._inputs = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
-        self._force = forces[0]  # a sin(phi(t_k)): the same from every basis
+        force = forces[0]  # a sin(phi(t_k)): the same from every basis
+        if self._excitation_index is not None:
+            force = force[:, self._excitation_index]
+        self._force = np.broadcast_to(force, (count, n_scen))
         noise_p = np.zeros((count, n_scen))
         noise_a = np.zeros((count, n_scen))
         for s, rng in enumerate(self._rngs):
@@ -174,9 +190,12 @@ class BatchSampledPlant:
         self._chunk_end = first + count
 
     def _set_inputs(self, k: int) -> None:
-        self._buffers[self._current][self._n_states : self._tail] = self._inputs[
-            k - self._chunk_start
-        ]
+        target = self._buffers[self._current][self._n_states : self._tail]
+        inputs = self._inputs[k - self._chunk_start]  # (n_inputs, distinct excitations)
+        if self._excitation_index is None:
+            target[...] = inputs  # one per scenario, or one for all (broadcast)
+        else:
+            np.take(inputs, self._excitation_index, axis=1, out=target)
 
     # -- the read / write cycle -----------------------------------------------------
 
@@ -244,8 +263,10 @@ class BatchSampledPlant:
         tail = self._tail
         w[tail] = early
         w[tail + 1] = late
-        self._early = w[tail].copy()
-        self._late = w[tail + 1].copy()
+        # Views of the ring rows (or fresh gathers): valid until m + 1 more writes, and
+        # realised_force copies them.
+        self._early = early
+        self._late = late
         np.einsum('nks,ks->ns', self._matrix, w, out=self._outputs[current])
         self._current = 1 - current
         k += 1
