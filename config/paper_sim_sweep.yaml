@@ -1,0 +1,86 @@
+# The default scenario with a slow drift of the excitation frequency (physics reference
+# Appendix A): 7.5 Hz rising by 2 mHz/s (7.6 Hz at 50 s). The supervisor detects f^
+# from the data (nominal.frequency_hz: 0) at switch-on and before every step.
+# A ROS 2 parameter file: pass it to every node with
+#   --ros-args --params-file config/paper_sim_sweep.yaml
+# and to the offline tools (dr-simulate, dr-design, dr-experiment). SI units.
+plant_sim:
+  ros__parameters:
+    primary:            # the real primary structure
+      mass: 2.0         # m_p [kg]
+      stiffness: 8000.0 # k_p [N/m]
+      damping: 4.0      # c_p [N s/m]
+      chain:            # extra primary masses (Appendix B); empty = 2DOF
+        masses: []
+        stiffnesses: []
+        dampings: []
+    absorber:           # the real absorber
+      mass: 0.5               # m_a [kg]
+      stiffness: 800.0        # k_a [N/m], coupling to the primary
+      damping: 1.5            # c_a [N s/m]
+      ground_stiffness: 50.0  # k_g [N/m]
+      ground_damping: 0.3     # c_g [N s/m]
+    excitation:
+      amplitude: 2.0          # [N]
+      frequency_hz: 7.5       # real excitation frequency [Hz]
+      sweep_rate_hz_per_s: 0.002
+    actuator:                 # error (b): how the command is realised
+      gain_scale: 0.95        # g~ = 0.95 g
+      extra_delay: 0.0008     # tau~ = tau + 0.8 ms [s]
+      max_force: 0.0          # [N], 0 = no limit
+    sensor:
+      noise_std: 0.0          # [m]
+      resolution: 0.0         # [m], 0 = no quantisation
+    sample_rate_hz: 1000.0
+    duration: 50.0            # [s]
+    seed: 1
+    mode: lockstep
+
+dr_controller:
+  ros__parameters:
+    gain: 0.0                 # [N/m]; the supervisor sets the pair
+    delay: 0.0                # [s]
+    enabled: true
+    max_force: 0.0            # [N], 0 = no limit
+    max_delay: 0.5            # [s], the delay buffer
+    sample_rate_hz: 1000.0
+    watchdog_timeout: 0.5     # [s] of wall time without a sample -> u = 0
+
+adaptation_supervisor:
+  ros__parameters:
+    nominal:                  # what the controller is tuned with (hat values)
+      absorber_mass: 0.52
+      absorber_stiffness: 780.0
+      absorber_damping: 1.3
+      ground_stiffness: 45.0
+      ground_damping: 0.25
+      frequency_hz: 0.0       # 0 = detect f^ from the data
+      primary:                # nominal primary, for the spectrum of (5) / T_c (29)
+        mass: 2.0
+        stiffness: 8000.0
+        damping: 4.0
+        chain:
+          masses: []
+          stiffnesses: []
+          dampings: []
+    schedule:
+      dr_on_time: 5.0               # nominal DR from here [s]
+      correction_start_time: 15.0   # first correction [s]
+    correction:
+      strategy: recursive     # recursive | single_step | off
+      cycles_per_window: 3    # N_c
+      interval: 5.0           # T_c [s]; 0 = from (29)
+      max_steps: 0            # 0 = no limit
+    thresholds:
+      settle_fraction: 0.02   # eps of T_s = ln(eps)/sigma (29)
+      steady_state: 0.05      # (30)
+      upper: 1.0              # (31) RMS(x_p)/RMS(x_a)
+      lower: 0.0              # (32) RMS(x_p) [m]
+      converged_step: 0.0     # relative step below which it holds; 0 = never
+    safety:
+      max_displacement: 0.05  # [m]
+      growth_factor: 3.0
+      growth_windows: 4
+    detection:
+      window: 2.0             # [s]
+    sample_rate_hz: 1000.0

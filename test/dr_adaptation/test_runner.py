@@ -1,0 +1,207 @@
+"""The offline runner on the shipped scenarios: the release targets of the core.
+
+Reference values are the physics reference's (shared/docs/dr-physics.md, Sec. 5), an
+independent computation; tolerances follow how many digits it gives.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dr_adaptation.runner import run_batch, run_scenario
+from dr_adaptation.scenario import apply_overrides, load_scenario, scenario_from_document
+from dr_adaptation.summary import experiment_summary
+from dr_adaptation.supervisor import EventKind, State
+
+CONFIG = Path(__file__).resolve().parents[2] / 'config'
+
+
+@pytest.fixture(scope='module')
+def paper():
+    scenario = load_scenario(CONFIG / 'paper_sim.yaml')
+    record = run_scenario(scenario)
+    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                 record.decisions)
+    return scenario, record, summary
+
+
+def test_desired_and_nominal_pairs_equal_the_reference_to_5_digits(paper):
+    _, _, summary = paper
+    assert summary['desired_pair']['gain'] == pytest.approx(273.80, rel=5e-5)
+    assert summary['desired_pair']['delay'] == pytest.approx(73.351e-3, rel=5e-5)
+    assert summary['nominal_pair']['gain'] == pytest.approx(346.84, rel=5e-5)
+    assert summary['nominal_pair']['delay'] == pytest.approx(70.904e-3, rel=5e-5)
+
+
+def test_rms_levels_match_the_reference(paper):
+    _, _, summary = paper
+    levels = summary['rms']
+    # The reference gives 3 significant digits ("about"): 2.15e-4 and 1.27e-4 m.
+    assert levels['passive'] == pytest.approx(2.15e-4, rel=5e-3)
+    assert levels['nominal_dr'] == pytest.approx(1.27e-4, rel=1e-2)
+    # About 7.9e-6 after step 1 and 2.3e-7 after step 3 (2 digits given).
+    assert levels['after_step'][0] == pytest.approx(7.9e-6, rel=0.05)
+    assert levels['after_step'][2] == pytest.approx(2.3e-7, rel=0.1)
+
+
+def test_three_steps_reach_one_percent_and_every_step_shrinks_below_1e_8(paper):
+    _, _, summary = paper
+    levels = summary['rms']
+    after = levels['after_step']
+    assert after[2] <= 0.01 * levels['nominal_dr']
+    assert all(b < a for a, b in zip([levels['nominal_dr'], *after], after[:-1]))
+    assert min(after) < 1e-8
+
+
+def test_realised_pair_converges_to_the_desired_one_less_half_a_sample(paper):
+    scenario, record, summary = paper
+    actuator = scenario.plant.actuator
+    gain, delay = summary['final_pair']['gain'], summary['final_pair']['delay']
+    desired = summary['desired_pair']
+    assert actuator.gain_scale * gain == pytest.approx(desired['gain'], rel=1e-3)
+    # The hold adds T/2: the realised delay converges to tau_c - T/2 (reference, Sec. 5).
+    realised = delay + actuator.extra_delay
+    assert realised == pytest.approx(desired['delay'] - 0.5 * scenario.plant.sample_period,
+                                     rel=1e-3)
+
+
+def test_rightmost_root_of_the_desired_pair(paper):
+    _, _, summary = paper
+    assert summary['spectrum']['rightmost_root_re'] == pytest.approx(-0.86, abs=0.005)
+    assert summary['spectrum']['rightmost_root_im'] == pytest.approx(43.9, abs=0.05)
+    assert summary['spectrum']['settling_time'] == pytest.approx(
+        math.log(0.02) / summary['spectrum']['rightmost_root_re'], rel=1e-12)
+
+
+def test_schedule_is_followed(paper):
+    scenario, record, _ = paper
+    fs = scenario.plant.sample_rate_hz
+    on = np.flatnonzero(record.gain != 0)[0]
+    assert on == round(5.0 * fs)  # the nominal DR from t = 5 s
+    steps = [d for d in record.decisions if d.kind is EventKind.CORRECTION]
+    assert steps[0].sample + 1 == round(15.0 * fs)
+    # Each applied pair is in force from the sample after its decision.
+    for d in steps:
+        if d.pair_changed and d.sample + 1 < record.gain.size:
+            assert record.gain[d.sample] != d.gain and record.gain[d.sample + 1] == d.gain
+
+
+def test_runs_are_bit_identical():
+    scenario = load_scenario(CONFIG / 'paper_sim.yaml', ['plant_sim.duration=8.0',
+                                                         'plant_sim.sensor.noise_std=1e-6'])
+    first, second = run_scenario(scenario), run_scenario(scenario)
+    assert np.array_equal(first.x_p, second.x_p) and np.array_equal(first.u, second.u)
+
+
+def test_recursive_beats_single_step_on_the_default_scenario(paper):
+    _, _, recursive = paper
+    scenario = load_scenario(CONFIG / 'paper_sim.yaml',
+                             ['adaptation_supervisor.correction.strategy=single_step'])
+    record = run_scenario(scenario)
+    single = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                record.decisions)
+    assert len(single['rms']['after_step']) == 1
+    # Single step: error (b) and the errors beyond k_a, c_a leave a residual vibration.
+    assert single['rms']['after_step'][0] > 0.01 * single['rms']['nominal_dr']
+    assert recursive['rms']['after_step'][-1] < 1e-3 * single['rms']['after_step'][0]
+    # Remark 5/7: the first recursive step is, in its main terms, the single step.
+    assert recursive['steps'][0]['k_hat'] == pytest.approx(single['steps'][0]['k_hat'],
+                                                           rel=0.02)
+
+
+def test_mdof_scenario_converges():
+    scenario = load_scenario(CONFIG / 'paper_sim_mdof.yaml')
+    record = run_scenario(scenario)
+    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                 record.decisions)
+    assert summary['rms']['after_step'][2] <= 0.01 * summary['rms']['nominal_dr']
+    assert summary['spectrum']['rightmost_root_re'] < 0
+
+
+def test_sweep_scenario_detects_the_drifting_frequency():
+    scenario = load_scenario(CONFIG / 'paper_sim_sweep.yaml')
+    record = run_scenario(scenario)
+    excitation = scenario.plant.excitation
+    for d in record.decisions:
+        if d.kind is not EventKind.MONITOR:
+            # f^ is detected over the last detection window: about its middle's frequency.
+            middle = d.time - 0.5 * scenario.supervisor.detection.window
+            assert d.frequency_hz == pytest.approx(excitation.frequency_at(middle), abs=2e-3)
+    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                 record.decisions)
+    # Appendix A: with slow drift the correction still helps, without reaching the floor.
+    assert min(summary['rms']['after_step']) < 0.05 * summary['rms']['nominal_dr']
+
+
+def test_batch_runs_many_scenarios_like_single_runs():
+    base = load_scenario(CONFIG / 'paper_sim.yaml', ['plant_sim.duration=26.0'])
+    variants = [
+        base,
+        scenario_from_document(apply_overrides(base.document, [
+            'plant_sim.actuator.gain_scale=1.05', 'plant_sim.absorber.stiffness=820.0'])),
+        scenario_from_document(apply_overrides(base.document, [
+            'adaptation_supervisor.correction.strategy=single_step',
+            'plant_sim.sensor.noise_std=1e-7', 'plant_sim.seed=7'])),
+    ]
+    batch = run_batch(variants)
+    for i, scenario in enumerate(variants):
+        single = run_scenario(scenario)
+        scale = np.max(np.abs(single.x_p))
+        assert np.max(np.abs(batch.x_p[i] - single.x_p)) < 1e-9 * scale
+        ours = [(d.sample, d.state) for d in batch.decisions[i]]
+        assert ours == [(d.sample, d.state) for d in single.decisions]
+        for a, b in zip(batch.decisions[i], single.decisions):
+            assert a.k_hat == pytest.approx(b.k_hat, rel=1e-9)
+            assert a.gain == pytest.approx(b.gain, rel=1e-9)
+
+
+def test_dr_simulate_writes_the_summary_and_figures(tmp_path, capsys):
+    from dr_adaptation.cli.simulate import main
+
+    assert main([str(CONFIG / 'paper_sim.yaml'), '--out', str(tmp_path),
+                 '--set', 'plant_sim.duration=21.0']) == 0
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    for key in ('desired_pair', 'nominal_pair', 'rms', 'steps', 'spectrum'):
+        assert key in summary
+    assert set(summary['rms']) >= {'passive', 'nominal_dr', 'after_step'}
+    assert {'time', 'state', 'k_hat', 'c_hat', 'dk', 'dc', 'gain', 'delay'} <= set(
+        summary['steps'][0])
+    assert set(summary['spectrum']) >= {'rightmost_root_re', 'rightmost_root_im',
+                                        'settling_time', 'correction_interval'}
+    assert (tmp_path / 'spectra.png').stat().st_size > 10_000
+    assert (tmp_path / 'time_histories.png').stat().st_size > 10_000
+    assert 'step 1' in capsys.readouterr().out
+
+
+def test_dr_simulate_rejects_a_bad_value_naming_the_field(tmp_path, capsys):
+    from dr_adaptation.cli.simulate import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(CONFIG / 'paper_sim.yaml'), '--out', str(tmp_path),
+              '--set', 'plant_sim.absorber.mass=-0.5'])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert 'plant_sim.absorber.mass' in err and 'greater than 0' in err
+    assert not (tmp_path / 'summary.json').exists()
+
+
+def test_dr_design_prints_pairs_roots_and_intervals(capsys):
+    from dr_adaptation.cli.design import main
+
+    assert main([str(CONFIG / 'paper_sim.yaml'), '--json']) == 0
+    design = json.loads(capsys.readouterr().out)
+    assert design['desired']['gain'] == pytest.approx(273.80, rel=5e-5)
+    assert design['desired']['spectral_abscissa'] == pytest.approx(-0.86, abs=0.005)
+    assert design['desired']['correction_interval'] == pytest.approx(
+        design['desired']['settling_time'] + 3 / 7.53, rel=1e-12)
+    assert main([str(CONFIG / 'paper_sim.yaml')]) == 0
+    assert 'T_c' in capsys.readouterr().out
+
+
+def test_all_states_are_names_in_the_summary(paper):
+    _, _, summary = paper
+    assert {s['state'] for s in summary['steps']} <= {s.name.lower() for s in State}
