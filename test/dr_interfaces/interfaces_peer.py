@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import select
 import sys
 import time
@@ -93,7 +94,7 @@ class InterfacesPeer(Node):
     def __init__(self) -> None:
         super().__init__('interfaces_peer')
         self._messages = reference_messages()
-        self._publishers = {
+        self._outputs = {
             topic: self.create_publisher(type(message), topic, 10)
             for topic, message in self._messages.items()
         }
@@ -102,7 +103,7 @@ class InterfacesPeer(Node):
 
     def _publish(self) -> None:
         for topic, message in self._messages.items():
-            self._publishers[topic].publish(message)
+            self._outputs[topic].publish(message)
 
     def _evaluate(
         self, request: EvaluatePair.Request, response: EvaluatePair.Response
@@ -112,7 +113,7 @@ class InterfacesPeer(Node):
 
 def _stdin_closed() -> bool:
     readable, _, _ = select.select([sys.stdin], [], [], 0)
-    return bool(readable) and not sys.stdin.buffer.read1(1)
+    return bool(readable) and not os.read(sys.stdin.fileno(), 1)
 
 
 def main() -> None:

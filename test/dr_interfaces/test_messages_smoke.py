@@ -128,7 +128,7 @@ def assert_same(received: Any, expected: Any, path: str) -> None:
 
 
 @pytest.mark.parametrize('interface', list(SPEC), ids=lambda t: t.__qualname__)
-def test_fields_are_as_specified(interface: type) -> None:
+def test_fields_are_as_specified(interface: Any) -> None:
     assert interface.get_fields_and_field_types() == SPEC[interface]
 
 
@@ -161,9 +161,7 @@ def peer() -> Iterator[subprocess.Popen[str]]:
             process.wait()
 
 
-def _spin_until(
-    executor: SingleThreadedExecutor, done: Callable[[], bool], what: str
-) -> None:
+def _spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], what: str) -> None:
     deadline = time.monotonic() + TIMEOUT_S
     while not done():
         assert time.monotonic() < deadline, f'timed out after {TIMEOUT_S} s waiting for {what}'
