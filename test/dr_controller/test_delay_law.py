@@ -313,3 +313,25 @@ def test_controller_module_imports_without_ros(monkeypatch: pytest.MonkeyPatch) 
     monkeypatch.setitem(sys.modules, 'rclpy', None)
     monkeypatch.delitem(sys.modules, 'dr_controller.delay_law', raising=False)
     importlib.import_module('dr_controller.delay_law')
+
+
+def test_ready_tells_how_far_ahead_commands_can_be_computed() -> None:
+    # At 1 kHz a delay of 70.4 ms needs x_a up to k - 70: with samples 0..9 pushed,
+    # the commands of samples up to 79 are known (interpolation reaches back one more).
+    ctrl = DelayedFeedbackController(1000.0, 0.5, gain=300.0, delay=0.0704)
+    assert not ctrl.ready(0)  # nothing pushed yet
+    for k in range(10):
+        ctrl.push(k, 1e-3 * k)
+    assert ctrl.ready(79) and not ctrl.ready(80)
+    # A queued pair with a shorter delay from sample 50 on limits the look-ahead.
+    ctrl.set_pair(300.0, 0.0204, from_sample=50)
+    assert ctrl.ready(49)  # before the switch: whole = 70
+    assert not ctrl.ready(50)  # from the switch on: needs x_a of sample 30
+    # Data-independent commands (g = 0) run ahead by the buffer length at most.
+    passive = DelayedFeedbackController(1000.0, 0.5)
+    passive.push(0, 0.0)
+    assert passive.ready(500) and not passive.ready(501)
+    # ready() agrees with command(): every ready sample can be commanded.
+    for k in range(50):
+        assert ctrl.ready(k)
+        ctrl.command(k)

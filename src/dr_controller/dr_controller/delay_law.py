@@ -537,6 +537,29 @@ class DelayedFeedbackController:
         """Store the measured x_a [m] of ``sample`` (see :meth:`DelayBuffer.push`)."""
         self._buffer.push(sample, x_a)
 
+    def ready(self, sample: int) -> bool:
+        """Whether :meth:`command` for ``sample`` can be computed now (look-ahead).
+
+        The command for sample k needs x_a only up to k - floor(tau f_s) for the pair in
+        force at k (the queued pairs included), so a loop that waits for commands can
+        have them well before the plant reaches k. A command that does not depend on
+        the data (g = 0 or disabled) may run ahead by up to the buffer's length,
+        floor(max_delay f_s) samples.
+        """
+        newest = self._buffer.newest
+        if newest is None:
+            return False
+        whole, gain, enabled = self._whole, self._gain, self._enabled
+        for pair in self._pending:
+            if pair.from_sample > sample:
+                break
+            whole, gain = split_delay(pair.delay * self._rate)[0], pair.gain
+            if pair.enabled is not None:
+                enabled = pair.enabled
+        if not enabled or gain == 0:
+            whole = self._buffer.capacity - 2
+        return sample - whole <= newest
+
     def command(self, sample: int) -> Command:
         """Command for ``sample`` with the pair in force at that sample.
 
