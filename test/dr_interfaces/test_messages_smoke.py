@@ -62,7 +62,10 @@ SPEC: dict[type, dict[str, str]] = {
         'state': 'uint8',
         'reason': 'string',
         'sample': 'uint64',
-        'next_event_sample': 'uint64',
+        'next_event_sample': 'int64',
+        'event': 'uint8',
+        'pair_changed': 'boolean',
+        'enabled': 'boolean',
         'k_hat': 'double',
         'c_hat': 'double',
         'dk': 'double',
@@ -97,6 +100,7 @@ STATES = {
     'SAFETY_STOP': 7,
     'OFF': 8,
 }
+EVENTS = {'EVENT_MONITOR': 0, 'EVENT_DR_ON': 1, 'EVENT_CORRECTION': 2, 'EVENT_START': 3}
 
 
 def _load_peer_module() -> ModuleType:
@@ -133,7 +137,7 @@ def test_fields_are_as_specified(interface: Any) -> None:
 
 
 def test_status_state_constants() -> None:
-    for name, value in STATES.items():
+    for name, value in {**STATES, **EVENTS}.items():
         assert getattr(AdaptationStatus, name) == value, name
 
 

@@ -1,16 +1,22 @@
 # One decision of the adaptation supervisor: its state, the estimate it used and the
 # (gain, delay) pair in force after the decision.
 
-# Supervisor states.
-uint8 PASSIVE=0                # controller disabled, absorber acts passively
-uint8 WAITING_STEADY_STATE=1   # waiting for the response to settle before measuring
-uint8 CORRECTING=2             # a correction step of the pair is being applied
-uint8 HOLDING=3                # pair kept; measurement gave no reason to change it
-uint8 HOLDING_NOISE_FLOOR=4    # pair kept; response below the noise floor
-uint8 INOPERABLE=5             # adaptation cannot operate (see reason)
-uint8 CONVERGED=6              # correction below tolerance; pair kept
-uint8 SAFETY_STOP=7            # controller disabled by a safety check
-uint8 OFF=8                    # supervisor switched off
+# Supervisor states (dr_adaptation.supervisor.State).
+uint8 PASSIVE=0                # before the DR is switched on (g = 0)
+uint8 WAITING_STEADY_STATE=1   # waiting for T_c (29) or the steady-state check (30)
+uint8 CORRECTING=2             # a correction step was applied at this decision
+uint8 HOLDING=3                # pair kept: validity check (31) failed, or no steps left
+uint8 HOLDING_NOISE_FLOOR=4    # pair kept: RMS(x_p) below the lower threshold (32)
+uint8 INOPERABLE=5             # the step was not a number (no excitation, G^ = 0 or inf)
+uint8 CONVERGED=6              # the step became negligible; pair kept, still monitoring
+uint8 SAFETY_STOP=7            # divergence detected; the controller is disabled
+uint8 OFF=8                    # strategy off: the nominal DR without corrections
+
+# Why the supervisor looked at the data (dr_adaptation.supervisor.EventKind).
+uint8 EVENT_MONITOR=0          # monitoring: safety routine and status, once a window
+uint8 EVENT_DR_ON=1            # the nominal DR is switched on
+uint8 EVENT_CORRECTION=2       # a correction attempt (checks (30)-(32), step (28))
+uint8 EVENT_START=3            # the supervisor (re)started; no data used yet
 
 # Stamp of the decision.
 std_msgs/Header header
@@ -27,8 +33,17 @@ string reason
 # Index of the last DisplacementSample the decision used.
 uint64 sample
 
-# Sample index at which the supervisor plans its next decision.
-uint64 next_event_sample
+# Sample index at which the supervisor plans its next decision; -1: no further one.
+int64 next_event_sample
+
+# One of the EVENT_ constants above.
+uint8 event
+
+# True if this decision changed the pair (it applies from sample + 1).
+bool pair_changed
+
+# False after a safety stop: the controller outputs zero.
+bool enabled
 
 # Estimated absorber stiffness, N/m.
 float64 k_hat
