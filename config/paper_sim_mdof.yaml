@@ -35,7 +35,13 @@ plant_sim:
     sample_rate_hz: 1000.0
     duration: 50.0            # [s]
     seed: 1
-    mode: lockstep
+    mode: lockstep            # lockstep (deterministic, as fast as it goes) | realtime
+    lockstep:
+      command_timeout: 10.0   # [s] wall time to wait for a command before failing
+      start_timeout: 60.0     # [s] wall time to wait for the other nodes at start
+      expected_subscribers: 2 # dr_controller and adaptation_supervisor
+      clock_every: 10         # publish /clock every 10 samples
+    exit_when_done: true
 
 dr_controller:
   ros__parameters:
@@ -46,6 +52,10 @@ dr_controller:
     max_delay: 0.5            # [s], the delay buffer
     sample_rate_hz: 1000.0
     watchdog_timeout: 0.5     # [s] of wall time without a sample -> u = 0
+    lockstep: true            # compute ahead; wait for the supervisor at its events
+    supervisor_timeout: 10.0  # [s] a silent supervisor is given up, the pair kept
+    pair_from_sample: -1      # set by the supervisor with each pair
+    max_abs_displacement: 1.0 # [m] larger or NaN samples are rejected
 
 adaptation_supervisor:
   ros__parameters:
@@ -85,3 +95,5 @@ adaptation_supervisor:
     detection:
       window: 2.0             # [s]
     sample_rate_hz: 1000.0
+    controller_node: dr_controller
+    service_timeout: 5.0      # [s] for the controller to accept a pair

@@ -119,3 +119,7 @@ class SupervisorConfig(Frozen):
     safety: SafetyConfig = SafetyConfig()
     detection: DetectionConfig = DetectionConfig()
     sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    #: Name of the controller node whose (gain, delay) the supervisor sets.
+    controller_node: str = 'dr_controller'
+    #: The controller must answer a parameter change within this time [s].
+    service_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 5.0

@@ -25,6 +25,8 @@ PLANT_NODE = 'plant_sim'
 CONTROLLER_NODE = 'dr_controller'
 SUPERVISOR_NODE = 'adaptation_supervisor'
 NODES = (PLANT_NODE, CONTROLLER_NODE, SUPERVISOR_NODE)
+#: Parameters every rclpy node has; allowed in a scenario, not part of the models.
+ROS_STANDARD_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
 class ScenarioError(ValueError):
@@ -53,6 +55,8 @@ def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
             msg = f'{key}: expected a mapping with a ros__parameters mapping'
             raise ScenarioError(msg)
         merged.update(flatten(section.get('ros__parameters', {})))
+    for name in ROS_STANDARD_PARAMETERS:
+        merged.pop(name, None)
     return unflatten(merged)
 
 

@@ -27,6 +27,15 @@ class ControllerConfig(BaseModel):
     max_delay: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = 1.0
     sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
     watchdog_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 0.5
+    #: Lockstep: compute commands ahead (tau spans many samples) and wait, at each
+    #: supervisor event, for its decision, so that runs are deterministic.
+    lockstep: bool = False
+    #: Lockstep: a supervisor silent this long [s] is given up (the last pair is kept).
+    supervisor_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
+    #: The sample from which a (gain, delay) set together with it applies; -1 = the next.
+    pair_from_sample: Annotated[int, Field(ge=-1)] = -1
+    #: Samples with |x| above this [m] (or NaN) are rejected and the last value is held.
+    max_abs_displacement: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
 
     @model_validator(mode='after')
     def _delay_fits_buffer(self) -> ControllerConfig:

@@ -125,8 +125,24 @@ class SensorConfig(Frozen):
     resolution: NonNegative = 0.0
 
 
+class LockstepConfig(Frozen):
+    """How the ``plant_sim`` node runs a lockstep experiment (wall-clock seconds)."""
+
+    #: A command that does not arrive within this time is an error [s].
+    command_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
+    #: Wait at most this long for the subscribers and the controller at start [s].
+    start_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
+    #: Start only when this many subscribers listen to ``displacements``.
+    expected_subscribers: Annotated[int, Field(ge=1, le=100)] = 1
+    #: Publish /clock every this many samples.
+    clock_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
+
+
 class PlantSimConfig(Frozen):
-    """All ``plant_sim`` parameters of a scenario."""
+    """All ``plant_sim`` parameters of a scenario.
+
+    ``mode``, ``lockstep`` and ``exit_when_done`` concern the node only.
+    """
 
     primary: PrimaryConfig = PrimaryConfig()
     absorber: AbsorberConfig = AbsorberConfig()
@@ -137,6 +153,9 @@ class PlantSimConfig(Frozen):
     duration: Positive = 50.0
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     mode: Literal['lockstep', 'realtime'] = 'lockstep'
+    lockstep: LockstepConfig = LockstepConfig()
+    #: The node exits after the last sample (lockstep) or after ``duration`` (realtime).
+    exit_when_done: bool = True
 
     @field_validator('duration')
     @classmethod
