@@ -13,6 +13,7 @@ CONSOLE_SCRIPTS = [
     'adaptation_supervisor = dr_adaptation.supervisor_node:main',
     'dr-simulate = dr_adaptation.cli.simulate:main',
     'dr-design = dr_adaptation.cli.design:main',
+    'dr-experiment = dr_adaptation.cli.experiment:main',
 ]
 
 # The repository's config/*.yaml; config/ is at the repository root, two levels up. The

@@ -207,3 +207,21 @@ def test_recursion_converges_geometrically_and_then_holds_as_converged():
     held = [d for d in steps if d.state is State.CONVERGED]
     assert held and not any(d.pair_changed for d in held)
     assert steps.index(held[0]) == len(errors)
+
+
+def test_a_refused_pair_is_held_and_reported():
+    sup = Supervisor(config())
+    decisions = drive(sup, 14_998, coupling=(800.0, 1.5))
+    on = next(d for d in decisions if d.kind is EventKind.DR_ON)
+    k = sup.next_event_sample
+    assert k == 14_999
+    step = sup.on_event(k, *window(sup, k, 1e-4, transfer(sup.k_hat, sup.c_hat, (800.0, 1.5))))
+    assert step.pair_changed and step.step == 1
+    held = sup.refuse(step, 'the controller said no')
+    assert held.state is State.HOLDING and not held.pair_changed
+    assert 'the controller said no' in held.reason
+    assert (held.gain, held.delay, held.k_hat, held.step) == (on.gain, on.delay, on.k_hat, 0)
+    assert (sup.gain, sup.k_hat, sup.step) == (on.gain, on.k_hat, 0)
+    assert sup.next_event_sample == step.next_event_sample  # the schedule goes on
+    with pytest.raises(ValueError, match='only one that changed'):
+        sup.refuse(held, 'twice')

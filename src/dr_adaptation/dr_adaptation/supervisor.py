@@ -110,6 +110,8 @@ class Supervisor:
             self._dr_on_sample + 1, round(config.schedule.correction_start_time * fs) - 1)
         self._last_event = -1
         self._growth: list[float] = []
+        #: (gain, delay, enabled, k_hat, c_hat, step) before the last pair change.
+        self._before: tuple[float, float, bool, float, float, int] | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
@@ -166,6 +168,7 @@ class Supervisor:
             raise ValueError(msg)
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
+        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step)
         if not (np.all(np.isfinite(xp[-since_last:])) and np.all(np.isfinite(xa[-since_last:]))):
             return self._finish(sample, EventKind.MONITOR, self.state,
                                 'non-finite sample in the data; holding the pair',
@@ -350,6 +353,26 @@ class Supervisor:
             self._correction_sample = sample + self._interval_samples()
         return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
                             g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
+
+    def refuse(self, decision: Decision, why: str) -> Decision:
+        """The driver could not apply ``decision``'s pair: hold the previous one.
+
+        Restores the pair, the estimates and the step count from before the decision
+        (the schedule goes on) and returns the decision to report instead: state
+        HOLDING, ``pair_changed`` False, the reason saying why.
+        """
+        if (not decision.pair_changed or self._before is None
+                or decision.sample != self._last_event):
+            msg = 'refuse() takes the last decision, and only one that changed the pair'
+            raise ValueError(msg)
+        (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
+         self.step) = self._before
+        self._before = None
+        self.state = State.HOLDING
+        return decision._replace(
+            state=State.HOLDING, reason=f'pair not applied ({why}); holding the previous pair',
+            step=self.step, gain=self.gain, delay=self.delay, enabled=self.enabled,
+            pair_changed=False, k_hat=self.k_hat, c_hat=self.c_hat)
 
     def _safety_stop(self, sample: int, why: str) -> Decision:
         self.enabled = False

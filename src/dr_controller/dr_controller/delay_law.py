@@ -582,7 +582,7 @@ class DelayedFeedbackController:
             self._apply(pair.gain, pair.delay)
             if pair.enabled is not None:
                 self._enabled = pair.enabled
-        if self._enabled:
+        if self._enabled and self._gain != 0.0:  # else u = 0, whatever the data
             x_delayed = self._buffer.delayed_split(sample, self._whole, self._alpha)
             u, saturated = saturate(delayed_feedback(self._gain, x_delayed), self._max_force)
             if saturated:

@@ -17,13 +17,23 @@ from rclpy.node import Node
 from .parameters import ParameterError
 
 
-class NodeFinished(Exception):  # noqa: N818 -- a signal, not an error
-    """Raised from a callback to end the spin loop with an exit code."""
+def request_exit(node: Node, code: int = 0, message: str = '') -> None:
+    """Ask the spin loop to end with ``code`` (printing ``message``) after this callback.
 
-    def __init__(self, code: int = 0, message: str = '') -> None:
-        super().__init__(message)
-        self.code = code
-        self.message = message
+    Raising from a callback would do it too, but the executors log that as a fatal
+    error; a finished run is not one.
+    """
+    if getattr(node, 'exit_request', None) is None:
+        node.exit_request = (code, message)  # type: ignore[attr-defined]
+
+
+def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
+    """The first exit request among ``nodes`` (None if none asked to stop)."""
+    for node in nodes:
+        request = getattr(node, 'exit_request', None)
+        if request is not None:
+            return request
+    return None
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201
@@ -39,17 +49,18 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
 
 
 def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 0.1) -> int:  # noqa: ANN001
-    """Spin until a callback raises :class:`NodeFinished`, Ctrl-C or shutdown."""
+    """Spin until a node calls :func:`request_exit`, Ctrl-C or shutdown; the exit code."""
     for node in nodes:
         executor.add_node(node)
     try:
         while rclpy.ok(context=executor.context):
             executor.spin_once(timeout_sec=timeout_sec)
-    except NodeFinished as done:
-        if done.message:
-            stream = sys.stderr if done.code else sys.stdout
-            print(done.message, file=stream, flush=True)
-        return done.code
+            request = exit_request(nodes)
+            if request is not None:
+                code, message = request
+                if message:
+                    print(message, file=sys.stderr if code else sys.stdout, flush=True)
+                return code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     return 0

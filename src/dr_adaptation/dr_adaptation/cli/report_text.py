@@ -1,4 +1,4 @@
-"""Human-readable output and the figure set shared by dr-simulate and dr-experiment."""
+"""Results of a run, shared by dr-simulate and dr-experiment: summary, figures, text."""
 
 from __future__ import annotations
 
@@ -9,7 +9,10 @@ from typing import Any
 from dr_plant_sim.config import PlantSimConfig
 from numpy.typing import ArrayLike
 
+from ..runner import RunRecord
+from ..scenario import Scenario
 from ..supervisor import Decision
+from .common import write_json
 
 
 def print_summary(summary: dict[str, Any]) -> None:
@@ -57,3 +60,21 @@ def write_figures(out: Path, plant: PlantSimConfig, summary: dict[str, Any], tim
         plot_time_histories(out / 'time_histories.png', time, x_p, x_a, gain, delay,
                             decisions, window),
     ]
+
+
+def write_results(out: Path, scenario: Scenario, record: RunRecord, run: dict[str, Any],
+                  plots: bool = True) -> dict[str, Any]:
+    """Write ``summary.json`` (with ``run`` added) and the figures; print the summary."""
+    from ..summary import experiment_summary
+
+    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
+                                 record.decisions)
+    summary['run'] = run
+    write_json(out / 'summary.json', summary)
+    print_summary(summary)
+    if plots:
+        for path in write_figures(out, scenario.plant, summary, record.time, record.x_p,
+                                  record.x_a, record.gain, record.delay, record.decisions):
+            print(f'wrote {path}')
+    print(f'wrote {out / "summary.json"}')
+    return summary

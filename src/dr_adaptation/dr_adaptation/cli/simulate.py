@@ -13,8 +13,8 @@ import time
 from collections.abc import Sequence
 
 from ..scenario import ScenarioError, load_scenario
-from .common import fail, output_dir, write_json
-from .report_text import print_summary, write_figures
+from .common import fail, output_dir
+from .report_text import write_results
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -33,23 +33,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         fail(str(err))
     out = output_dir(args.out)
     from ..runner import run_scenario
-    from ..summary import experiment_summary
 
     started = time.perf_counter()
     record = run_scenario(scenario)
     elapsed = time.perf_counter() - started
-    summary = experiment_summary(scenario.plant, scenario.supervisor, record.x_p,
-                                 record.decisions)
-    summary['run'] = {'tool': 'dr-simulate', 'scenario': scenario.source,
-                      'samples': int(record.time.size), 'compute_seconds': elapsed}
-    write_json(out / 'summary.json', summary)
     print(f'dr-simulate: {record.time.size} samples of {scenario.source} in {elapsed:.3f} s')
-    print_summary(summary)
-    if not args.no_plots:
-        for path in write_figures(out, scenario.plant, summary, record.time, record.x_p,
-                                  record.x_a, record.gain, record.delay, record.decisions):
-            print(f'wrote {path}')
-    print(f'wrote {out / "summary.json"}')
+    write_results(out, scenario, record, {
+        'tool': 'dr-simulate', 'scenario': scenario.source, 'samples': int(record.time.size),
+        'compute_seconds': elapsed}, plots=not args.no_plots)
     return 0
 
 

@@ -1,0 +1,97 @@
+"""``dr-experiment SCENARIO.yaml --out DIR``: the experiment through the ROS 2 node graph.
+
+Starts ``plant_sim``, ``dr_controller`` and ``adaptation_supervisor`` as separate
+processes (as ``ros2 run`` would) in an isolated ROS domain with localhost-only
+discovery, shows progress while they run, stops them at the end or on Ctrl-C, and
+writes ``DIR/summary.json`` and the figures from what went over the topics (the same
+files as ``dr-simulate``). ``--in-process`` runs the nodes in this process instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+from ..scenario import ScenarioError, load_scenario
+from .common import fail, output_dir
+from .report_text import write_results
+
+
+def _progress_printer():  # noqa: ANN202
+    tty = sys.stdout.isatty()
+    last = [0.0]
+
+    def show(p) -> None:  # noqa: ANN001
+        now = time.monotonic()
+        if not tty and now - last[0] < 5.0:
+            return
+        last[0] = now
+        speed = p.sim_time / p.wall_time if p.wall_time > 0 else float('nan')
+        line = (f'  t = {p.sim_time:6.2f} s ({100 * (p.sample + 1) / p.n_samples:5.1f} %), '
+                f'{speed:5.1f}x real time, RMS(x_p) {p.rms_x_p:.2e} m, step {p.step}, '
+                f'{p.state}')
+        print(('\r' + line + '   ') if tty else line, end='' if tty else '\n', flush=True)
+
+    return show
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``dr-experiment``."""
+    parser = argparse.ArgumentParser(prog='dr-experiment',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('scenario', help='scenario file (ROS 2 parameter file)')
+    parser.add_argument('--out', required=True, help='output directory')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE.NAME=VALUE',
+                        help='override a parameter (repeatable)')
+    parser.add_argument('--in-process', action='store_true',
+                        help='run all nodes in this process on one executor')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS domain of the run (default: a random one in 1..101)')
+    parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
+    parser.add_argument('--quiet', action='store_true', help='no progress line')
+    args = parser.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        fail(f'--domain-id must be between 0 and 101 (got {args.domain_id})')
+    try:
+        scenario = load_scenario(args.scenario, args.set)
+    except ScenarioError as err:
+        fail(str(err))
+    if scenario.plant.mode != 'lockstep':
+        fail(f'{scenario.source}: plant_sim.mode is {scenario.plant.mode!r}; the simulated '
+             'experiment runs in lockstep (set plant_sim.mode=lockstep)')
+    out = output_dir(args.out)
+    from ..experiment import ExperimentError, run_experiment
+
+    layout = 'in one process' if args.in_process else 'as separate processes'
+    print(f'dr-experiment: {scenario.source}, nodes {layout}')
+    try:
+        result = run_experiment(scenario, out, in_process=args.in_process,
+                                progress=None if args.quiet else _progress_printer(),
+                                domain_id=args.domain_id)
+    except ExperimentError as err:
+        print()
+        fail(f'the experiment failed: {err}', code=1)
+    except KeyboardInterrupt:
+        print('\ndr-experiment: interrupted; every node it started was stopped')
+        return 130
+    record = result.record
+    if sys.stdout.isatty() and not args.quiet:
+        print()
+    seconds = result.wall_time
+    print(f'dr-experiment: {record.time.size} samples in {seconds:.2f} s of wall time '
+          f'({record.time.size / seconds:.0f} samples/s, '
+          f'{record.time[-1] / seconds:.1f}x real time; start-up {result.startup_time:.1f} s, '
+          f'ROS domain {result.domain_id})')
+    write_results(out, scenario, record, {
+        'tool': 'dr-experiment', 'scenario': scenario.source, 'samples': int(record.time.size),
+        'layout': 'in-process' if args.in_process else 'processes',
+        'loop_wall_seconds': seconds, 'startup_seconds': result.startup_time,
+        'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id},
+        plots=not args.no_plots)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

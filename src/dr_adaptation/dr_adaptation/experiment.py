@@ -1,0 +1,249 @@
+"""The main job: a scenario through the node graph, end to end.
+
+:func:`run_experiment` starts ``plant_sim``, ``dr_controller`` and
+``adaptation_supervisor`` as separate processes (the console scripts a user starts with
+``ros2 run``), in a ROS domain of their own with localhost-only discovery, all with the
+scenario as their ``--params-file``. A monitor node in this process listens to every
+topic, shows progress, and keeps what went over the topics; from that the summary and
+the figures are made, exactly as :mod:`dr_adaptation.cli.simulate` makes them from the
+offline runner. Every process it started is stopped at the end, on error and on Ctrl-C.
+``in_process=True`` runs the same nodes in this process, on one executor.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+
+from .runner import RunRecord
+from .scenario import Scenario, apply_overrides, scenario_from_document
+from .supervisor import Decision
+
+#: The node processes of an experiment: (package, executable) as for ``ros2 run``.
+NODES = (('dr_controller', 'dr_controller'), ('dr_adaptation', 'adaptation_supervisor'),
+         ('dr_plant_sim', 'plant_sim'))
+
+
+class ExperimentError(RuntimeError):
+    """The node graph did not complete the experiment (the message says where)."""
+
+
+@dataclass
+class Progress:
+    """What the monitor knows at one moment (passed to the progress callback)."""
+
+    sample: int
+    n_samples: int
+    sim_time: float
+    wall_time: float
+    rms_x_p: float
+    step: int
+    state: str
+
+
+@dataclass
+class ExperimentResult:
+    """What went over the topics, as a :class:`~dr_adaptation.runner.RunRecord`."""
+
+    record: RunRecord
+    wall_time: float  #: from the start of the loop to its last sample [s]
+    startup_time: float  #: from starting the nodes to the first sample [s]
+    domain_id: int
+    logs: dict[str, Path] = field(default_factory=dict)
+
+
+def experiment_document(scenario: Scenario, *, monitors: int = 1) -> dict[str, Any]:
+    """The parameter file the nodes get: the scenario plus the graph's own settings.
+
+    The plant waits for its subscribers (controller, supervisor and ``monitors`` more),
+    exits when done; the controller runs in lockstep when the plant does.
+    """
+    lockstep = scenario.plant.mode == 'lockstep'
+    return apply_overrides(scenario.document, [
+        f'plant_sim.lockstep.expected_subscribers={2 + monitors}',
+        'plant_sim.exit_when_done=true',
+        f'dr_controller.lockstep={"true" if lockstep else "false"}',
+    ])
+
+
+def write_parameter_file(document: dict[str, Any], path: Path) -> Path:
+    """Write a ROS 2 parameter file (floats stay floats, as rclpy needs)."""
+    path.write_text(yaml.safe_dump(document, sort_keys=False), encoding='utf-8')
+    return path
+
+
+def _executable(package: str, name: str) -> str:
+    """The console script next to this interpreter, else the ament install's."""
+    beside = Path(sys.executable).with_name(name)
+    if beside.exists():
+        return str(beside)
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        installed = Path(get_package_prefix(package)) / 'lib' / package / name
+        if installed.exists():
+            return str(installed)
+    except (ImportError, LookupError):
+        pass
+    msg = f'cannot find the executable {name} of {package} (is the workspace set up?)'
+    raise ExperimentError(msg)
+
+
+def _stop(process: subprocess.Popen[bytes], grace: float = 5.0) -> int | None:
+    """SIGINT, then SIGKILL after ``grace`` seconds; returns the exit code."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=grace)
+    return process.returncode
+
+
+def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
+                   progress: Callable[[Progress], None] | None = None,
+                   domain_id: int | None = None, timeout: float | None = None,
+                   executor: str = 'events') -> ExperimentResult:
+    """Run ``scenario`` through the node graph; see the module docstring.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A lockstep scenario (realtime plants run on wall-clock time; see ``--plant``).
+    out : Path
+        Output directory: ``params.yaml`` and ``logs/<node>.log`` are written there.
+    in_process : bool
+        Run all nodes in this process on one executor instead of separate processes.
+    progress : callable, optional
+        Called about once a second with a :class:`Progress`.
+    domain_id : int, optional
+        ROS domain for the run (default: a random one in 1..101).
+    timeout : float, optional
+        Give up after this many seconds of wall time (default: generous, from the
+        scenario's duration).
+    """
+    import rclpy
+
+    from .monitor import ExperimentMonitor
+
+    out.mkdir(parents=True, exist_ok=True)
+    params = write_parameter_file(experiment_document(scenario), out / 'params.yaml')
+    graph_scenario = scenario_from_document(yaml.safe_load(params.read_text()), str(params))
+    domain = random.randint(1, 101) if domain_id is None else domain_id
+    if timeout is None:
+        timeout = 120.0 + 10.0 * scenario.plant.duration
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    ros_args = ['--ros-args', '--params-file', str(params)]
+    processes: dict[str, subprocess.Popen[bytes]] = {}
+    log_files: dict[str, IO[bytes]] = {}
+    logs: dict[str, Path] = {}
+    saved = {key: os.environ.get(key) for key in ('ROS_DOMAIN_ID',
+                                                  'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    context = rclpy.context.Context()
+    rclpy.init(args=ros_args if in_process else None, context=context)
+    started = time.monotonic()
+    nodes: list[Any] = []
+    try:
+        monitor = ExperimentMonitor(graph_scenario, progress=progress, context=context)
+        nodes.append(monitor)
+        if in_process:
+            nodes.extend(_in_process_nodes(context))
+        else:
+            (out / 'logs').mkdir(exist_ok=True)
+            for package, name in NODES:
+                logs[name] = out / 'logs' / f'{name}.log'
+                log_files[name] = logs[name].open('wb')
+                extra = [] if name == 'plant_sim' else ['-p', 'use_sim_time:=true']
+                processes[name] = subprocess.Popen(
+                    [_executable(package, name), *ros_args, *extra], env=env,
+                    stdout=log_files[name], stderr=subprocess.STDOUT)
+        _spin(context, nodes, monitor, processes, logs, started + timeout, executor)
+        record = monitor.record()
+        return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
+                                domain, logs)
+    finally:
+        for process in processes.values():
+            _stop(process)
+        for handle in log_files.values():
+            handle.close()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def _in_process_nodes(context: Any) -> list[Any]:
+    from dr_controller.controller_node import ControllerNode
+    from dr_plant_sim.plant_sim_node import PlantSimNode
+
+    from .supervisor_node import SupervisorNode
+
+    return [ControllerNode(context=context), SupervisorNode(context=context),
+            PlantSimNode(context=context)]
+
+
+def _spin(context: Any, nodes: list[Any], monitor: Any,
+          processes: dict[str, subprocess.Popen[bytes]], logs: dict[str, Path],
+          deadline: float, executor_kind: str) -> None:
+    """Spin the monitor (and in-process nodes) until the run is complete."""
+    from dr_controller.node_runtime import exit_request, make_executor
+
+    executor = make_executor(executor_kind, context)
+    for node in nodes:
+        executor.add_node(node)
+    plant_done_at: float | None = None
+    try:
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            request = exit_request(nodes)  # the in-process plant is done (or failed)
+            if request is not None and request[0] != 0:
+                raise ExperimentError(request[1])
+            if request is not None and plant_done_at is None:
+                plant_done_at = now
+            for name, process in processes.items():
+                code = process.poll()
+                if code is None:
+                    continue
+                if name == 'plant_sim' and code == 0:
+                    plant_done_at = plant_done_at or now
+                    continue
+                tail = _tail(logs.get(name))
+                msg = f'{name} exited with code {code} during the run; its log ends:\n{tail}'
+                raise ExperimentError(msg)
+            if monitor.complete() and plant_done_at is not None and monitor.quiet_for(0.3):
+                return
+            if plant_done_at is not None and now - plant_done_at > 15.0:
+                msg = (f'the plant finished but only {monitor.samples_received} samples and '
+                       f'{monitor.commands_received} commands of {monitor.n_samples} '
+                       'arrived at the monitor')
+                raise ExperimentError(msg)
+            if now > deadline:
+                msg = (f'timed out at sample {monitor.samples_received} of '
+                       f'{monitor.n_samples}')
+                raise ExperimentError(msg)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+
+
+def _tail(path: Path | None, lines: int = 15) -> str:
+    if path is None or not path.exists():
+        return '(no log)'
+    text = path.read_text(encoding='utf-8', errors='replace').splitlines()
+    return '\n'.join(text[-lines:])

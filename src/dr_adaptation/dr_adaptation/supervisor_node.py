@@ -1,0 +1,183 @@
+"""The ``adaptation_supervisor`` node: the supervisor state machine on live samples.
+
+A thin adapter around :class:`dr_adaptation.supervisor.Supervisor`. It keeps the newest
+``history_length`` samples of ``displacements`` in a ring buffer, calls the supervisor
+at the samples it asks for, and:
+
+* sets the controller's ``gain``, ``delay``, ``enabled`` (and ``pair_from_sample`` =
+  the decision's sample + 1) in one ``set_parameters_atomically`` call to the
+  controller's parameter service, when a decision changes the pair;
+* publishes every decision as ``AdaptationStatus`` on ``adaptation_status`` (after the
+  controller has accepted the pair, so a lockstep controller that waits for it knows
+  the parameters it has are those of the decision), and a START status when it starts;
+* holds and reports it (state HOLDING) when the controller refuses a pair or does not
+  answer within ``service_timeout``;
+* starts over when the sample number goes back (a restarted plant).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Sequence
+
+import numpy as np
+from dr_controller.node_runtime import run
+from dr_controller.ros_parameters import declare_model, model_defaults
+from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS
+from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.node import Node
+
+from .config import SupervisorConfig
+from .messages import decision_to_status, start_status
+from .supervisor import Decision, EventKind, State, Supervisor
+
+
+def _parameter(name: str, value: float | bool | int) -> ParameterMsg:
+    if isinstance(value, bool):
+        typed = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, int):
+        typed = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    else:
+        typed = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    return ParameterMsg(name=name, value=typed)
+
+
+def format_decision(decision: Decision) -> str:
+    """One readable line for the log."""
+    text = (f'{decision.kind.value} at t = {decision.time:.3f} s (sample {decision.sample}): '
+            f'{decision.state.name.lower()}: {decision.reason}')
+    if decision.kind is EventKind.CORRECTION or decision.pair_changed:
+        text += (f' | k^ = {decision.k_hat:.6g} N/m, c^ = {decision.c_hat:.6g} N s/m, '
+                 f'g = {decision.gain:.6g} N/m, tau = {decision.delay * 1e3:.6g} ms, '
+                 f'RMS(x_p) = {decision.rms_x_p:.3g} m')
+    return text
+
+
+class SupervisorNode(Node):
+    """The adaptation supervisor node (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('adaptation_supervisor', **kwargs)
+        self.config = declare_model(self, SupervisorConfig,
+                                    read_only=tuple(model_defaults(SupervisorConfig)))
+        self.rate = self.config.sample_rate_hz
+        self.decisions: list[Decision] = []
+        self._status = self.create_publisher(AdaptationStatus, ADAPTATION_STATUS, STATUS_QOS)
+        service = f'/{self.config.controller_node}/set_parameters_atomically'
+        self._client = self.create_client(SetParametersAtomically, service)
+        self._queue: deque[Decision] = deque()  # pair changes waiting for the controller
+        self._in_flight: tuple[Decision, float] | None = None
+        self._start()
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS)
+        self.create_timer(0.1, self._watch_request)
+
+    def _start(self, reason: str = 'supervisor started') -> None:
+        self.supervisor = Supervisor(self.config)
+        size = self.supervisor.history_length
+        self._x_p = np.zeros(size)
+        self._x_a = np.zeros(size)
+        self._size = size
+        self._newest = -1
+        self._next_event = self.supervisor.next_event_sample
+        self._status.publish(start_status(
+            self._next_event, State.PASSIVE, reason, AdaptationStatus,
+            k_hat=self.supervisor.k_hat, c_hat=self.supervisor.c_hat,
+            frequency_hz=self.supervisor.frequency_hz))
+        self.get_logger().info(f'{reason}; first event at sample {self._next_event}')
+
+    # ---------------------------------------------------------------- data
+    def _on_sample(self, msg: DisplacementSample) -> None:
+        sample = msg.sample
+        if sample <= self._newest:
+            self._queue.clear()
+            self._in_flight = None
+            self._start(f'sample {sample} after sample {self._newest}: the plant restarted; '
+                        'supervisor started over')
+        index = sample % self._size
+        self._x_p[index] = msg.x_p
+        self._x_a[index] = msg.x_a
+        self._newest = sample
+        if sample == self._next_event:
+            self._decide(sample)
+
+    def _decide(self, sample: int) -> None:
+        count = min(self._size, sample + 1)
+        order = np.arange(sample + 1 - count, sample + 1) % self._size
+        decision = self.supervisor.on_event(sample, self._x_p[order], self._x_a[order])
+        self._next_event = decision.next_event_sample
+        if decision.pair_changed:
+            self._queue.append(decision)
+            self._send_next()
+        else:
+            self._report(decision)
+
+    # ---------------------------------------------------------------- the controller
+    def _send_next(self) -> None:
+        if self._in_flight is not None or not self._queue:
+            return
+        decision = self._queue.popleft()
+        request = SetParametersAtomically.Request()
+        request.parameters = [
+            _parameter('gain', decision.gain), _parameter('delay', decision.delay),
+            _parameter('enabled', decision.enabled),
+            _parameter('pair_from_sample', int(decision.sample) + 1)]
+        self._in_flight = (decision, time.monotonic())
+        future = self._client.call_async(request)
+        future.add_done_callback(lambda done, d=decision: self._on_response(d, done))
+
+    def _on_response(self, decision: Decision, future: object) -> None:
+        if self._in_flight is None or self._in_flight[0] is not decision:
+            return  # answered after a timeout or a restart
+        self._in_flight = None
+        try:
+            result = future.result().result  # type: ignore[attr-defined]
+            accepted, why = result.successful, result.reason
+        except Exception as err:  # noqa: BLE001 -- any failure of the call is a refusal
+            accepted, why = False, f'call failed: {err}'
+        if accepted:
+            self._report(decision)
+        else:
+            self._refused(decision, f'the controller refused it: {why}')
+        self._send_next()
+
+    def _watch_request(self) -> None:
+        if self._in_flight is None:
+            return
+        decision, sent = self._in_flight
+        if time.monotonic() - sent > self.config.service_timeout:
+            self._in_flight = None
+            ready = self._client.service_is_ready()
+            self._refused(decision, f'no answer from {self.config.controller_node} within '
+                          f'{self.config.service_timeout:g} s (service ready: {ready})')
+            self._send_next()
+
+    def _refused(self, decision: Decision, why: str) -> None:
+        try:
+            held = self.supervisor.refuse(decision, why)
+        except ValueError:
+            # Later decisions were taken meanwhile (realtime): they stand; say so.
+            self.get_logger().error(f'pair of sample {decision.sample} not applied ({why}); '
+                                    'later decisions were already taken')
+            return
+        self.get_logger().error(format_decision(held))
+        self._report(held, log=False)
+
+    def _report(self, decision: Decision, *, log: bool = True) -> None:
+        self.decisions.append(decision)
+        self._status.publish(decision_to_status(decision, self.rate, AdaptationStatus))
+        if log and (decision.kind is not EventKind.MONITOR or decision.pair_changed
+                    or decision.state is State.SAFETY_STOP):
+            self.get_logger().info(format_decision(decision))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run dr_adaptation adaptation_supervisor``."""
+    return run(SupervisorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

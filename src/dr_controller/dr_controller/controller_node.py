@@ -1,0 +1,220 @@
+"""The ``dr_controller`` node: u = g x_a(t - tau) (eq. 2) on the ``displacements`` topic.
+
+A thin adapter around :class:`dr_controller.delay_law.DelayedFeedbackController`:
+
+* every ``DisplacementSample`` is pushed into the delay buffer, indexed by its sample
+  number (not by arrival time); NaN or absurd values are rejected, counted and logged,
+  and the last valid value is held in their place;
+* ``ActuationCommand`` messages answer samples. In realtime the command for sample k is
+  sent when sample k arrives. In lockstep (``lockstep: true``) the command for k needs
+  x_a only up to k - floor(tau f_s), so commands are sent as soon as they can be
+  computed, and the loop need not wait for each sample; they stop at the supervisor's
+  next event (``next_event_sample`` of the latest ``AdaptationStatus``) until its
+  decision is in, so a run gives the same commands whatever the timing;
+* ``gain``, ``delay``, ``enabled`` are ROS parameters, validated in the on-set callback
+  (a rejected update changes nothing) and applied together at one sample boundary
+  (``pair_from_sample``, or the next command);
+* a watchdog outputs zero when samples stop for ``watchdog_timeout`` seconds;
+* a sample number that goes back (a restarted plant) resets the delay buffer, so no
+  stale sample is ever used.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .config import ControllerConfig
+from .delay_law import Command, DelayedFeedbackController, InvalidPairError
+from .node_runtime import run
+from .ros_parameters import check_update, declare_model
+from .topics import (
+    ACTUATION,
+    ADAPTATION_STATUS,
+    DISPLACEMENTS,
+    SAMPLE_QOS,
+    STATUS_QOS,
+    stamp_of_sample,
+)
+
+#: Parameters fixed for the node's life (they size buffers or pick the mode).
+READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',
+             'supervisor_timeout', 'max_abs_displacement')
+PAIR_PARAMETERS = ('gain', 'delay', 'enabled', 'pair_from_sample')
+
+
+class ControllerNode(Node):
+    """The delayed-feedback controller node (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('dr_controller', **kwargs)
+        self.config = declare_model(self, ControllerConfig, read_only=READ_ONLY)
+        config = self.config
+        self.law = DelayedFeedbackController(
+            config.sample_rate_hz, config.max_delay, config.max_force,
+            gain=config.gain, delay=config.delay, enabled=config.enabled)
+        self.rejected_samples = 0
+        self.restarts = 0
+        self.watchdog_trips = 0
+        self._held_x_a = 0.0
+        self._newest: int | None = None
+        self._next_command = 0
+        self._last_sample_wall = time.monotonic()
+        self._watchdog_tripped = False
+        # Lockstep: commands up to the supervisor's next event may be computed.
+        self._sync = config.lockstep
+        self._horizon = -1 if self._sync else math.inf
+        self._blocked_since: float | None = None
+        self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS)
+        self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
+                                 STATUS_QOS)
+        period = min(0.1, config.watchdog_timeout / 4)
+        self.create_timer(period, self._watch)
+        self.get_logger().info(
+            f'u = g x_a(t - tau) at {config.sample_rate_hz:g} Hz, g = {config.gain:g} N/m, '
+            f'tau = {config.delay:g} s, {"lockstep" if config.lockstep else "realtime"}')
+
+    # ---------------------------------------------------------------- parameters
+    def _check_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
+        """On-set: validate the whole update; nothing changes if it is refused."""
+        result, _ = check_update(self, ControllerConfig, parameters)
+        return result
+
+    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
+        """Post-set: queue the new pair, both values at one sample boundary."""
+        names = {p.name for p in parameters}
+        if not names & {'gain', 'delay', 'enabled'}:
+            return
+        gain = self.get_parameter('gain').value
+        delay = self.get_parameter('delay').value
+        enabled = self.get_parameter('enabled').value
+        from_sample = self.get_parameter('pair_from_sample').value
+        try:
+            self.law.set_pair(gain, delay, from_sample=from_sample if from_sample >= 0 else None,
+                              enabled=enabled)
+        except InvalidPairError as err:  # validated above; kept as a last guard
+            self.get_logger().error(f'pair not applied: {err}')
+            return
+        where = f'from sample {from_sample}' if from_sample >= 0 else 'from the next sample'
+        self.get_logger().info(f'pair g = {gain:.6g} N/m, tau = {delay * 1e3:.6g} ms, '
+                               f'enabled = {enabled} {where}')
+
+    # ---------------------------------------------------------------- data
+    def _on_sample(self, msg: DisplacementSample) -> None:
+        sample = int(msg.sample)
+        self._last_sample_wall = time.monotonic()
+        if self._watchdog_tripped:
+            self._watchdog_tripped = False
+            self.get_logger().info(f'samples resumed at sample {sample}')
+        if self._newest is not None and sample <= self._newest:
+            self._restart(sample)
+        x_a = float(msg.x_a)
+        limit = self.config.max_abs_displacement
+        if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(msg.x_p)):
+            self.rejected_samples += 1
+            self.get_logger().warning(
+                f'sample {sample} rejected (x_p = {msg.x_p!r}, x_a = {msg.x_a!r}: must be '
+                f'finite and within +-{limit:g} m); holding x_a = {self._held_x_a:g} m '
+                f'({self.rejected_samples} rejected so far)', throttle_duration_sec=1.0)
+            x_a = self._held_x_a
+        if self._newest is not None and sample > self._newest + 1:
+            # Samples lost on the way (realtime): hold the last value over the gap.
+            for missing in range(self._newest + 1, sample):
+                self.law.push(missing, self._held_x_a)
+        self.law.push(sample, x_a)
+        self._held_x_a = x_a
+        self._newest = sample
+        if self._sync:
+            self._send_ready_commands()
+        elif sample >= self._next_command:
+            self._send(self.law.command(sample))
+
+    def _restart(self, sample: int) -> None:
+        """The plant started again: forget every sample (never act on stale ones)."""
+        self.restarts += 1
+        self.get_logger().warning(
+            f'sample {sample} after sample {self._newest}: the plant restarted; delay buffer '
+            f'reset, pair kept (g = {self.law.gain:g} N/m, tau = {self.law.delay:g} s)')
+        self.law.reset()
+        self._newest = None
+        self._next_command = sample
+        self._held_x_a = 0.0
+        if self._sync:
+            self._horizon = -1  # wait for the (restarted) supervisor's status
+
+    def _on_status(self, msg: AdaptationStatus) -> None:
+        if not self._sync:
+            return
+        horizon = int(msg.next_event_sample)
+        self._horizon = math.inf if horizon < 0 else horizon
+        self._blocked_since = None
+        if self._newest is not None:
+            self._send_ready_commands()
+
+    def _send_ready_commands(self) -> None:
+        law, horizon = self.law, self._horizon
+        k = self._next_command
+        while k <= horizon and law.ready(k):
+            self._send(law.command(k))
+            k = self._next_command
+        if k > horizon and self._blocked_since is None:
+            self._blocked_since = time.monotonic()
+
+    def _send(self, command: Command) -> None:
+        msg = ActuationCommand()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(command.sample,
+                                                                self.config.sample_rate_hz)
+        msg.sample = command.sample
+        msg.u = command.u
+        msg.gain = command.gain
+        msg.delay = command.delay
+        msg.saturated = command.saturated
+        msg.enabled = command.enabled
+        self._publisher.publish(msg)
+        self._next_command = command.sample + 1
+
+    # ---------------------------------------------------------------- watchdogs
+    def _watch(self) -> None:
+        now = time.monotonic()
+        config = self.config
+        if (self._newest is not None and not self._watchdog_tripped
+                and now - self._last_sample_wall > config.watchdog_timeout):
+            self._watchdog_tripped = True
+            self.watchdog_trips += 1
+            sample = max(self._next_command, self._newest + 1)
+            zero = ActuationCommand(sample=sample, u=0.0, gain=self.law.gain,
+                                    delay=self.law.delay, saturated=False, enabled=False)
+            zero.header.stamp.sec, zero.header.stamp.nanosec = stamp_of_sample(sample,
+                                                                      config.sample_rate_hz)
+            self._publisher.publish(zero)
+            self.get_logger().warning(
+                f'no sample for {config.watchdog_timeout:g} s (last: {self._newest}): '
+                'output zero until samples resume')
+        if (self._sync and self._blocked_since is not None and self._newest is not None
+                and self._next_command > self._horizon
+                and now - self._blocked_since > config.supervisor_timeout):
+            self.get_logger().warning(
+                f'no decision from the supervisor for {config.supervisor_timeout:g} s at '
+                f'sample {self._horizon}: continuing without it, last pair kept '
+                f'(g = {self.law.gain:g} N/m, tau = {self.law.delay:g} s)')
+            self._horizon = math.inf
+            self._blocked_since = None
+            self._send_ready_commands()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run dr_controller dr_controller``."""
+    return run(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

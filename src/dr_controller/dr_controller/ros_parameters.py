@@ -1,0 +1,158 @@
+"""ROS parameters from the configuration models: declare, read, validate updates.
+
+The pydantic models of the core (:mod:`dr_plant_sim.config`, :mod:`dr_controller.config`,
+:mod:`dr_adaptation.config`) are the single source of names, defaults and ranges; this
+module declares them on a node with descriptors (ranges where a field has bounds,
+read-only where the node cannot change a value while running) and turns the node's
+values back into a validated model. Used by every node of the project.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Iterable, Iterator, Mapping
+from typing import Any, TypeVar
+
+import annotated_types
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .parameters import ParameterError, flatten, unflatten, validate
+
+ModelT = TypeVar('ModelT', bound=BaseModel)
+
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+          list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+_TYPE_WORDS = {ParameterType.PARAMETER_BOOL: 'a bool (true/false)',
+               ParameterType.PARAMETER_INTEGER: 'an integer',
+               ParameterType.PARAMETER_DOUBLE: 'a float (write 2.0, not 2)',
+               ParameterType.PARAMETER_STRING: 'a string',
+               ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of floats'}
+
+
+def _leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
+    for name, info in model.model_fields.items():
+        annotation = info.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            yield from _leaves(annotation, f'{prefix}{name}.')
+        else:
+            yield f'{prefix}{name}', info
+
+
+def _bounds(info: FieldInfo) -> tuple[float, float]:
+    low, high = -math.inf, math.inf
+    for item in info.metadata:
+        if isinstance(item, (annotated_types.Gt, annotated_types.Ge)):
+            low = float(getattr(item, 'gt', getattr(item, 'ge', low)))
+        if isinstance(item, (annotated_types.Lt, annotated_types.Le)):
+            high = float(getattr(item, 'lt', getattr(item, 'le', high)))
+    return low, high
+
+
+def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(name=name, type=kind, read_only=read_only)
+    low, high = _bounds(info)
+    annotation = info.annotation
+    if isinstance(annotation, type) and issubclass(annotation, enum.Enum):
+        choices = ', '.join(str(member.value) for member in annotation)
+        descriptor.description = f'one of: {choices}'
+    elif kind == ParameterType.PARAMETER_DOUBLE and (math.isfinite(low) or math.isfinite(high)):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=low if math.isfinite(low) else -1.0e300,
+            to_value=high if math.isfinite(high) else 1.0e300, step=0.0)]
+        descriptor.description = 'range checked on set (bounds may be exclusive)'
+    elif kind == ParameterType.PARAMETER_INTEGER and (math.isfinite(low) or math.isfinite(high)):
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(low) if math.isfinite(low) else -(2**63),
+            to_value=int(high) if math.isfinite(high) else 2**63 - 1, step=1)]
+    return descriptor
+
+
+def model_defaults(model: type[BaseModel]) -> dict[str, Any]:
+    """Dotted parameter names of ``model`` and their defaults (JSON types)."""
+    return flatten(model().model_dump(mode='json'))
+
+
+def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] = (),
+                  prefix: str = '') -> ModelT:
+    """Declare every field of ``model`` on ``node`` and return the validated values.
+
+    Values come from the node's overrides (``--params-file``, ``-p``), else the model's
+    defaults. An empty list in a parameter file arrives unset and means ``[]``.
+
+    Raises
+    ------
+    ParameterError
+        A value of the wrong type or out of range; the message names the parameter.
+    """
+    frozen = set(read_only)
+    defaults = model_defaults(model)
+    for name, info in _leaves(model):
+        default = defaults[name]
+        kind = _TYPES[type(default)]
+        descriptor = _descriptor(name, info, kind, name in frozen)
+        try:
+            if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
+                descriptor.dynamic_typing = True  # an empty YAML list arrives unset
+                node.declare_parameter(prefix + name, default or None, descriptor)
+            else:
+                node.declare_parameter(prefix + name, default, descriptor)
+        except InvalidParameterTypeException as err:
+            msg = f'{node.get_name()}.{prefix}{name}: expected {_TYPE_WORDS[kind]} ({err})'
+            raise ParameterError(msg) from None
+    return read_model(node, model, prefix=prefix)
+
+
+def node_values(node: Node, model: type[BaseModel], prefix: str = '') -> dict[str, Any]:
+    """The node's current values of ``model``'s parameters, by dotted name."""
+    values: dict[str, Any] = {}
+    for name, _ in _leaves(model):
+        value = node.get_parameter(prefix + name).value
+        if isinstance(model_defaults(model)[name], list):
+            value = [] if value is None else [float(v) for v in value]
+        values[name] = value
+    return values
+
+
+def read_model(node: Node, model: type[ModelT], prefix: str = '') -> ModelT:
+    """Validate the node's current values into ``model`` (errors name the parameter)."""
+    return validate(model, unflatten(node_values(node, model, prefix)),
+                    f'{node.get_name()}.{prefix}')
+
+
+def check_update(node: Node, model: type[ModelT], parameters: Iterable[Parameter],
+                 prefix: str = '') -> tuple[SetParametersResult, ModelT | None]:
+    """Validate a set of parameter changes as a whole, without applying them.
+
+    Returns the result for an on-set callback and, if successful, the model the node
+    will have once the changes are applied.
+    """
+    values = node_values(node, model, prefix)
+    names = {name for name, _ in _leaves(model)}
+    for parameter in parameters:
+        name = parameter.name[len(prefix):] if parameter.name.startswith(prefix) else None
+        if name in names:
+            values[name] = parameter.value
+    try:
+        updated = validate(model, unflatten(values), f'{node.get_name()}.{prefix}')
+    except ParameterError as err:
+        return SetParametersResult(successful=False, reason=str(err)), None
+    return SetParametersResult(successful=True), updated
+
+
+def parameter_file_values(document: Mapping[str, Any], node_name: str) -> dict[str, Any]:
+    """The flat ``ros__parameters`` of one node in a parsed parameter file."""
+    section = document.get(node_name) or document.get(f'/{node_name}') or {}
+    return flatten(section.get('ros__parameters', {}))

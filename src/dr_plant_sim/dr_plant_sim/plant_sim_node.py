@@ -1,0 +1,229 @@
+"""The ``plant_sim`` node: the sampled-data plant on the ``displacements`` topic.
+
+A thin adapter around :class:`dr_plant_sim.sampled.SampledPlant`. It publishes the
+measured x_p, x_a (and the excitation force in the same message) of each sample as a
+``DisplacementSample`` and applies the ``ActuationCommand`` that answers it.
+
+``mode: lockstep`` (simulation): sample k is published, the command answering k is
+awaited, then the plant advances by one sample. Commands that arrive early (the
+controller computes ahead) are kept until their sample. /clock is published from the
+sample time, so the other nodes can run on simulated time (``use_sim_time``). The same
+scenario and seed give the same topics bit for bit, whatever the machine load. A
+command that does not arrive within ``lockstep.command_timeout`` is an error naming the
+sample; the node exits with code 3 (never a silent zero).
+
+``mode: realtime``: a wall-clock loop at ``sample_rate_hz`` applies the latest command
+it has; commands for an older sample than the one due count as late, a sample with no
+new command as missing; both are reported every second and at the end.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+from dr_controller.node_runtime import request_exit, run
+from dr_controller.ros_parameters import declare_model, model_defaults
+from dr_controller.topics import (
+    ACTUATION,
+    CLOCK,
+    CLOCK_QOS,
+    DISPLACEMENTS,
+    REALTIME_QOS,
+    SAMPLE_QOS,
+    stamp_of_sample,
+)
+from dr_interfaces.msg import ActuationCommand, DisplacementSample
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from .config import PlantSimConfig
+from .sampled import Measurement, SampledPlant
+
+#: Exit code of a lockstep run whose controller stopped answering.
+EXIT_COMMAND_TIMEOUT = 3
+#: Exit code of a run whose peers never showed up.
+EXIT_START_TIMEOUT = 4
+
+
+class PlantSimNode(Node):
+    """The plant simulator node (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('plant_sim', **kwargs)
+        self.config = declare_model(self, PlantSimConfig,
+                                    read_only=tuple(model_defaults(PlantSimConfig)))
+        config = self.config
+        self.plant = SampledPlant(config)
+        self.n_samples = self.plant.n_samples
+        self.rate = config.sample_rate_hz
+        lockstep = config.mode == 'lockstep'
+        self._publisher = self.create_publisher(
+            DisplacementSample, DISPLACEMENTS, SAMPLE_QOS if lockstep else REALTIME_QOS)
+        self._clock_publisher = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
+        self.create_subscription(ActuationCommand, ACTUATION,
+                                 self._on_command_lockstep if lockstep else
+                                 self._on_command_realtime, SAMPLE_QOS)
+        self._commands: dict[int, float] = {}
+        self._started = False
+        self._created = time.monotonic()
+        self._waiting_since = self._created
+        self.published = 0
+        self.late = 0
+        self.missing = 0
+        self.stale = 0
+        self._latest_u = 0.0
+        self._latest_sample = -1
+        self._finished_at: float | None = None
+        self._reported = False
+        if lockstep:
+            self.create_timer(0.05, self._lockstep_watch)
+        else:
+            self._t0 = 0.0
+            self._timer = None
+            self.create_timer(0.05, self._realtime_start)
+            self.create_timer(1.0, self._report)
+        self.get_logger().info(
+            f'{config.mode} plant: {self.n_samples} samples at {self.rate:g} Hz, '
+            f'{len(config.primary.chain.masses) + 2} DOF, seed {config.seed}')
+
+    # ---------------------------------------------------------------- publishing
+    def _publish(self, sample: Measurement) -> None:
+        msg = DisplacementSample()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(sample.sample,
+                                                                          self.rate)
+        msg.sample = sample.sample
+        msg.x_p = sample.x_p
+        msg.x_a = sample.x_a
+        msg.excitation = sample.excitation
+        self._publisher.publish(msg)
+        self.published += 1
+        if sample.sample % self.config.lockstep.clock_every == 0:
+            self._publish_clock(sample.sample)
+
+    def _publish_clock(self, sample: int) -> None:
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = stamp_of_sample(sample, self.rate)
+        self._clock_publisher.publish(clock)
+
+    def _peers_ready(self) -> bool:
+        return (self._publisher.get_subscription_count()
+                >= self.config.lockstep.expected_subscribers
+                and self.count_publishers(ACTUATION) >= 1)
+
+    # ---------------------------------------------------------------- lockstep
+    def _lockstep_watch(self) -> None:
+        now = time.monotonic()
+        timeouts = self.config.lockstep
+        if not self._started:
+            if self._peers_ready():
+                self._started = True
+                self._waiting_since = now
+                self.get_logger().info('peers matched: starting the lockstep run')
+                self._publish(self.plant.read())
+            elif now - self._created > timeouts.start_timeout:
+                request_exit(self, EXIT_START_TIMEOUT, (
+                    f'plant_sim: after {timeouts.start_timeout:g} s, '
+                    f'{self._publisher.get_subscription_count()} of '
+                    f'{timeouts.expected_subscribers} expected subscribers on '
+                    f'{DISPLACEMENTS} and {self.count_publishers(ACTUATION)} publisher(s) on '
+                    f'{ACTUATION}: is dr_controller running in this ROS domain?'))
+            return
+        if self._finished_at is not None:
+            self._finish()
+            return
+        if now - self._waiting_since > timeouts.command_timeout:
+            request_exit(self, EXIT_COMMAND_TIMEOUT, (
+                f'plant_sim: no ActuationCommand for sample {self.plant.sample} within '
+                f'{timeouts.command_timeout:g} s (from dr_controller on {ACTUATION}); '
+                'stopping instead of applying a zero force'))
+
+    def _on_command_lockstep(self, msg: ActuationCommand) -> None:
+        sample = int(msg.sample)
+        plant = self.plant
+        if sample < plant.sample or not self._started or self._finished_at is not None:
+            self.stale += 1
+            return
+        self._commands[sample] = float(msg.u)
+        commands = self._commands
+        last = self.n_samples - 1
+        while plant.sample in commands:
+            k = plant.sample
+            plant.write(commands.pop(k))
+            if k == last:
+                self._finished_at = time.monotonic()
+                self._finish()
+                return
+            self._publish(plant.read())
+        self._waiting_since = time.monotonic()
+
+    def _finish(self) -> None:
+        if self._reported:
+            return
+        self._publish_clock(self.n_samples)
+        if not self._publisher.wait_for_all_acked(
+                Duration(seconds=0.5)) and time.monotonic() - (self._finished_at or 0) < 10.0:
+            return  # try again from the watch timer: a subscriber is still reading
+        summary = (f'plant_sim: {self.published} samples published, '
+                   f'{self.plant.saturation_count} actuator saturations, '
+                   f'{self.stale} stale commands ignored')
+        self.get_logger().info(summary)
+        self._reported = True
+        if self.config.exit_when_done:
+            request_exit(self, 0)
+
+    # ---------------------------------------------------------------- realtime
+    def _realtime_start(self) -> None:
+        if self._started:
+            return
+        if not self._peers_ready():
+            if time.monotonic() - self._created > self.config.lockstep.start_timeout:
+                request_exit(self, EXIT_START_TIMEOUT,
+                             'plant_sim: no controller showed up; nothing to run')
+            return
+        self._started = True
+        self._t0 = time.monotonic()
+        self._publish(self.plant.read())
+        self._timer = self.create_timer(1.0 / self.rate, self._realtime_tick)
+
+    def _on_command_realtime(self, msg: ActuationCommand) -> None:
+        sample = int(msg.sample)
+        if sample < self.plant.sample:
+            self.late += 1
+            return
+        if sample >= self._latest_sample:
+            self._latest_sample = sample
+            self._latest_u = float(msg.u)
+
+    def _realtime_tick(self) -> None:
+        plant = self.plant
+        k = plant.sample
+        if self._latest_sample != k:
+            self.missing += 1
+        plant.write(self._latest_u)
+        if k + 1 >= self.n_samples:
+            self._report()
+            if self._timer is not None:
+                self._timer.cancel()
+            if self.config.exit_when_done:
+                request_exit(self, 0)
+            return
+        self._publish(plant.read())
+
+    def _report(self) -> None:
+        if self._started and self.config.mode == 'realtime':
+            elapsed = time.monotonic() - self._t0
+            self.get_logger().info(
+                f'realtime: sample {self.plant.sample} after {elapsed:.1f} s '
+                f'({self.plant.sample / max(elapsed, 1e-9):.0f} Hz), {self.missing} missing '
+                f'and {self.late} late commands')
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run dr_plant_sim plant_sim``."""
+    return run(PlantSimNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
