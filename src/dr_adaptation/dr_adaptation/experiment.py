@@ -202,44 +202,56 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
           processes: dict[str, subprocess.Popen[bytes]], logs: dict[str, Path],
           deadline: float, executor_kind: str) -> None:
     """Spin the monitor (and in-process nodes) until the run is complete."""
-    from dr_controller.node_runtime import exit_request, make_executor
+    from dr_controller.node_runtime import exit_request, make_executor, request_exit, watch_exit
+    from rclpy.clock import Clock, ClockType
 
     executor = make_executor(executor_kind, context)
     for node in nodes:
         executor.add_node(node)
-    plant_done_at: float | None = None
+    finished = watch_exit([monitor])  # the plant's own request is only a signal here
+    plant_done_at: list[float] = []
+
+    def check() -> None:
+        """Every 20 ms of wall time: is the run complete, or did something fail?"""
+        now = time.monotonic()
+        request = exit_request(nodes[1:])  # the in-process plant is done (or failed)
+        if request is not None and request[0] != 0:
+            request_exit(monitor, 1, request[1])
+            return
+        if request is not None and not plant_done_at:
+            plant_done_at.append(now)
+        for name, process in processes.items():
+            code = process.poll()
+            if code is None:
+                continue
+            if name == 'plant_sim' and code == 0:
+                if not plant_done_at:
+                    plant_done_at.append(now)
+                continue
+            request_exit(monitor, 1, f'{name} exited with code {code} during the run; its '
+                         f'log ends:\n{_tail(logs.get(name))}')
+            return
+        if monitor.complete() and plant_done_at and monitor.quiet_for(0.3):
+            request_exit(monitor, 0)
+        elif plant_done_at and now - plant_done_at[0] > 15.0:
+            request_exit(monitor, 1, (
+                f'the plant finished but only {monitor.samples_received} samples and '
+                f'{monitor.commands_received} commands of {monitor.n_samples} arrived at the '
+                'monitor'))
+        elif now > deadline:
+            request_exit(monitor, 1, f'timed out at sample {monitor.samples_received} of '
+                         f'{monitor.n_samples}')
+
+    timer = monitor.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
     try:
-        while True:
-            executor.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            request = exit_request(nodes)  # the in-process plant is done (or failed)
-            if request is not None and request[0] != 0:
-                raise ExperimentError(request[1])
-            if request is not None and plant_done_at is None:
-                plant_done_at = now
-            for name, process in processes.items():
-                code = process.poll()
-                if code is None:
-                    continue
-                if name == 'plant_sim' and code == 0:
-                    plant_done_at = plant_done_at or now
-                    continue
-                tail = _tail(logs.get(name))
-                msg = f'{name} exited with code {code} during the run; its log ends:\n{tail}'
-                raise ExperimentError(msg)
-            if monitor.complete() and plant_done_at is not None and monitor.quiet_for(0.3):
-                return
-            if plant_done_at is not None and now - plant_done_at > 15.0:
-                msg = (f'the plant finished but only {monitor.samples_received} samples and '
-                       f'{monitor.commands_received} commands of {monitor.n_samples} '
-                       'arrived at the monitor')
-                raise ExperimentError(msg)
-            if now > deadline:
-                msg = (f'timed out at sample {monitor.samples_received} of '
-                       f'{monitor.n_samples}')
-                raise ExperimentError(msg)
+        while not finished.done():
+            executor.spin_until_future_complete(finished, timeout_sec=1.0)
     finally:
+        timer.cancel()
         executor.shutdown(timeout_sec=1.0)
+    code, message = monitor.exit_request
+    if code != 0:
+        raise ExperimentError(message)
 
 
 def _tail(path: Path | None, lines: int = 15) -> str:

@@ -21,6 +21,7 @@ from dr_controller.topics import (
     SAMPLE_QOS,
     STATUS_QOS,
 )
+from dr_controller.wire import decode_actuation, decode_displacement
 from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 from rclpy.node import Node
 
@@ -55,14 +56,17 @@ class ExperimentMonitor(Node):
         self._progress = progress
         frequency = scenario.supervisor.nominal.frequency_hz or plant.excitation.frequency_hz
         self._window = max(1, round(SUMMARY_CYCLES * self.rate / frequency))
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS)
-        self.create_subscription(ActuationCommand, ACTUATION, self._on_command, SAMPLE_QOS)
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+                                 raw=True)
+        self.create_subscription(ActuationCommand, ACTUATION, self._on_command, SAMPLE_QOS,
+                                 raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)
         if progress is not None:
             self.create_timer(1.0, self._report)
 
-    def _on_sample(self, msg: DisplacementSample) -> None:
+    def _on_sample(self, data: bytes) -> None:
+        msg = decode_displacement(data)
         k = msg.sample
         now = time.monotonic()
         self._last_message = now
@@ -77,7 +81,8 @@ class ExperimentMonitor(Node):
         self._x_p[k], self._x_a[k], self._excitation[k] = msg.x_p, msg.x_a, msg.excitation
         self._newest = max(self._newest, k)
 
-    def _on_command(self, msg: ActuationCommand) -> None:
+    def _on_command(self, data: bytes) -> None:
+        msg = decode_actuation(data)
         k = msg.sample
         self._last_message = time.monotonic()
         if k >= self.n_samples or self._have_command[k]:

@@ -25,6 +25,7 @@ import numpy as np
 from dr_controller.node_runtime import run
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS
+from dr_controller.wire import decode_displacement
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -72,7 +73,8 @@ class SupervisorNode(Node):
         self._queue: deque[Decision] = deque()  # pair changes waiting for the controller
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS)
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+                                 raw=True)
         self.create_timer(0.1, self._watch_request)
 
     def _start(self, reason: str = 'supervisor started') -> None:
@@ -90,7 +92,8 @@ class SupervisorNode(Node):
         self.get_logger().info(f'{reason}; first event at sample {self._next_event}')
 
     # ---------------------------------------------------------------- data
-    def _on_sample(self, msg: DisplacementSample) -> None:
+    def _on_sample(self, data: bytes) -> None:
+        msg = decode_displacement(data)
         sample = msg.sample
         if sample <= self._newest:
             self._queue.clear()

@@ -33,6 +33,7 @@ from rclpy.parameter import Parameter
 from .config import ControllerConfig
 from .delay_law import Command, DelayedFeedbackController, InvalidPairError
 from .node_runtime import run
+from .wire import decode_displacement, encode_actuation
 from .ros_parameters import check_update, declare_model
 from .topics import (
     ACTUATION,
@@ -74,7 +75,8 @@ class ControllerNode(Node):
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS)
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+                                 raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)
         period = min(0.1, config.watchdog_timeout / 4)
@@ -109,15 +111,16 @@ class ControllerNode(Node):
                                f'enabled = {enabled} {where}')
 
     # ---------------------------------------------------------------- data
-    def _on_sample(self, msg: DisplacementSample) -> None:
-        sample = int(msg.sample)
+    def _on_sample(self, data: bytes) -> None:
+        msg = decode_displacement(data)
+        sample = msg.sample
         self._last_sample_wall = time.monotonic()
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.get_logger().info(f'samples resumed at sample {sample}')
         if self._newest is not None and sample <= self._newest:
             self._restart(sample)
-        x_a = float(msg.x_a)
+        x_a = msg.x_a
         limit = self.config.max_abs_displacement
         if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(msg.x_p)):
             self.rejected_samples += 1
@@ -170,16 +173,8 @@ class ControllerNode(Node):
             self._blocked_since = time.monotonic()
 
     def _send(self, command: Command) -> None:
-        msg = ActuationCommand()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(command.sample,
-                                                                self.config.sample_rate_hz)
-        msg.sample = command.sample
-        msg.u = command.u
-        msg.gain = command.gain
-        msg.delay = command.delay
-        msg.saturated = command.saturated
-        msg.enabled = command.enabled
-        self._publisher.publish(msg)
+        sec, nanosec = stamp_of_sample(command.sample, self.config.sample_rate_hz)
+        self._publisher.publish(encode_actuation(sec, nanosec, *command))
         self._next_command = command.sample + 1
 
     # ---------------------------------------------------------------- watchdogs
@@ -191,11 +186,7 @@ class ControllerNode(Node):
             self._watchdog_tripped = True
             self.watchdog_trips += 1
             sample = max(self._next_command, self._newest + 1)
-            zero = ActuationCommand(sample=sample, u=0.0, gain=self.law.gain,
-                                    delay=self.law.delay, saturated=False, enabled=False)
-            zero.header.stamp.sec, zero.header.stamp.nanosec = stamp_of_sample(sample,
-                                                                      config.sample_rate_hz)
-            self._publisher.publish(zero)
+            self._send(Command(sample, 0.0, self.law.gain, self.law.delay, False, False))
             self.get_logger().warning(
                 f'no sample for {config.watchdog_timeout:g} s (last: {self._newest}): '
                 'output zero until samples resume')

@@ -1,8 +1,11 @@
 """Running rclpy nodes: the executor choice and the Jazzy ``main()`` pattern.
 
 The EventsExecutor is several times faster than the SingleThreadedExecutor here
-(shared/docs/measured-limits.md); a loop of ``spin_once`` with a timeout, rather than
-``spin()``, shuts down cleanly.
+(shared/docs/measured-limits.md). Nodes stop the spin by completing a future
+(:func:`request_exit`), so the executor stays in its own loop between events
+(``spin_until_future_complete``) instead of returning to Python after every callback,
+as a ``spin_once`` loop would (that costs about 9 us an event); ``spin()`` in a
+background thread was seen to hang at shutdown and is not used.
 """
 
 from __future__ import annotations
@@ -13,18 +16,22 @@ from collections.abc import Callable, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from .parameters import ParameterError
 
 
 def request_exit(node: Node, code: int = 0, message: str = '') -> None:
-    """Ask the spin loop to end with ``code`` (printing ``message``) after this callback.
+    """Ask the spin to end with ``code`` (printing ``message``) after this callback.
 
     Raising from a callback would do it too, but the executors log that as a fatal
     error; a finished run is not one.
     """
     if getattr(node, 'exit_request', None) is None:
         node.exit_request = (code, message)  # type: ignore[attr-defined]
+        future = getattr(node, 'exit_future', None)
+        if future is not None and not future.done():
+            future.set_result(node.exit_request)
 
 
 def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
@@ -34,6 +41,17 @@ def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
         if request is not None:
             return request
     return None
+
+
+def watch_exit(nodes: Sequence[Node]) -> Future:
+    """A future that completes when one of ``nodes`` calls :func:`request_exit`."""
+    future = Future()
+    for node in nodes:
+        node.exit_future = future  # type: ignore[attr-defined]
+    request = exit_request(nodes)
+    if request is not None:
+        future.set_result(request)
+    return future
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201
@@ -48,22 +66,23 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(msg)
 
 
-def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 0.1) -> int:  # noqa: ANN001
+def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.0) -> int:  # noqa: ANN001
     """Spin until a node calls :func:`request_exit`, Ctrl-C or shutdown; the exit code."""
     for node in nodes:
         executor.add_node(node)
+    future = watch_exit(nodes)
     try:
-        while rclpy.ok(context=executor.context):
-            executor.spin_once(timeout_sec=timeout_sec)
-            request = exit_request(nodes)
-            if request is not None:
-                code, message = request
-                if message:
-                    print(message, file=sys.stderr if code else sys.stdout, flush=True)
-                return code
+        while rclpy.ok(context=executor.context) and not future.done():
+            executor.spin_until_future_complete(future, timeout_sec=timeout_sec)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
-    return 0
+    request = exit_request(nodes)
+    if request is None:
+        return 0
+    code, message = request
+    if message:
+        print(message, file=sys.stderr if code else sys.stdout, flush=True)
+    return code
 
 
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None,

@@ -33,6 +33,7 @@ from dr_controller.topics import (
     SAMPLE_QOS,
     stamp_of_sample,
 )
+from dr_controller.wire import decode_actuation, encode_displacement
 from dr_interfaces.msg import ActuationCommand, DisplacementSample
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -64,7 +65,7 @@ class PlantSimNode(Node):
         self._clock_publisher = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
         self.create_subscription(ActuationCommand, ACTUATION,
                                  self._on_command_lockstep if lockstep else
-                                 self._on_command_realtime, SAMPLE_QOS)
+                                 self._on_command_realtime, SAMPLE_QOS, raw=True)
         self._commands: dict[int, float] = {}
         self._started = False
         self._created = time.monotonic()
@@ -90,14 +91,9 @@ class PlantSimNode(Node):
 
     # ---------------------------------------------------------------- publishing
     def _publish(self, sample: Measurement) -> None:
-        msg = DisplacementSample()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(sample.sample,
-                                                                          self.rate)
-        msg.sample = sample.sample
-        msg.x_p = sample.x_p
-        msg.x_a = sample.x_a
-        msg.excitation = sample.excitation
-        self._publisher.publish(msg)
+        sec, nanosec = stamp_of_sample(sample.sample, self.rate)
+        self._publisher.publish(encode_displacement(sec, nanosec, sample.sample, sample.x_p,
+                                                    sample.x_a, sample.excitation))
         self.published += 1
         if sample.sample % self.config.lockstep.clock_every == 0:
             self._publish_clock(sample.sample)
@@ -139,13 +135,14 @@ class PlantSimNode(Node):
                 f'{timeouts.command_timeout:g} s (from dr_controller on {ACTUATION}); '
                 'stopping instead of applying a zero force'))
 
-    def _on_command_lockstep(self, msg: ActuationCommand) -> None:
-        sample = int(msg.sample)
+    def _on_command_lockstep(self, data: bytes) -> None:
+        msg = decode_actuation(data)
+        sample = msg.sample
         plant = self.plant
         if sample < plant.sample or not self._started or self._finished_at is not None:
             self.stale += 1
             return
-        self._commands[sample] = float(msg.u)
+        self._commands[sample] = msg.u
         commands = self._commands
         last = self.n_samples - 1
         while plant.sample in commands:
@@ -187,14 +184,15 @@ class PlantSimNode(Node):
         self._publish(self.plant.read())
         self._timer = self.create_timer(1.0 / self.rate, self._realtime_tick)
 
-    def _on_command_realtime(self, msg: ActuationCommand) -> None:
-        sample = int(msg.sample)
+    def _on_command_realtime(self, data: bytes) -> None:
+        msg = decode_actuation(data)
+        sample = msg.sample
         if sample < self.plant.sample:
             self.late += 1
             return
         if sample >= self._latest_sample:
             self._latest_sample = sample
-            self._latest_u = float(msg.u)
+            self._latest_u = msg.u
 
     def _realtime_tick(self) -> None:
         plant = self.plant
