@@ -1,0 +1,54 @@
+"""The numerical core imports with rclpy and the interfaces unavailable."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+CORE = [
+    'dr_plant_sim.config', 'dr_plant_sim.plant', 'dr_plant_sim.discretize',
+    'dr_plant_sim.sampled', 'dr_plant_sim.batch',
+    'dr_controller.config', 'dr_controller.parameters', 'dr_controller.delay_law',
+    'dr_adaptation.config', 'dr_adaptation.tuning', 'dr_adaptation.spectrum',
+    'dr_adaptation.frequency', 'dr_adaptation.correction', 'dr_adaptation.supervisor',
+    'dr_adaptation.scenario', 'dr_adaptation.runner', 'dr_adaptation.summary',
+    'dr_adaptation.plots', 'dr_adaptation.cli.simulate', 'dr_adaptation.cli.design',
+]
+
+BLOCKED = ['rclpy', 'rcl_interfaces', 'dr_interfaces', 'std_msgs', 'builtin_interfaces']
+
+
+def test_core_modules_import_without_ros():
+    code = (
+        'import sys\n'
+        f'for name in {BLOCKED!r}:\n'
+        '    sys.modules[name] = None\n'
+        'import importlib\n'
+        f'for name in {CORE!r}:\n'
+        '    importlib.import_module(name)\n'
+        'from dr_adaptation.runner import run_scenario\n'
+        'from dr_adaptation.scenario import load_scenario\n'
+        f'import pathlib; root = pathlib.Path({str(__file__)!r}).parents[1]\n'
+        "s = load_scenario(root / 'config' / 'paper_sim.yaml', ['plant_sim.duration=6.0'])\n"
+        'r = run_scenario(s)\n'
+        "assert r.gain[-1] != 0, 'the nominal DR is on after 5 s'\n"
+        "print('ok', len(r.decisions))\n"
+    )
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('ok')
+
+
+def test_readme_lists_every_scenario_parameter():
+    from pathlib import Path
+
+    from dr_adaptation.config import SupervisorConfig
+    from dr_controller.config import ControllerConfig
+    from dr_controller.parameters import flatten
+    from dr_plant_sim.config import PlantSimConfig
+
+    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    for model in (PlantSimConfig, ControllerConfig, SupervisorConfig):
+        for name in flatten(model().model_dump(mode='json')):
+            assert f'| `{name}` |' in readme, f'{model.__name__}: {name} missing in README'
