@@ -12,7 +12,10 @@ at the samples it asks for, and:
   the parameters it has are those of the decision), and a START status when it starts;
 * holds and reports it (state HOLDING) when the controller refuses a pair or does not
   answer within ``service_timeout``;
-* starts over when the sample number goes back (a restarted plant).
+* starts over when the sample number goes back (a restarted plant);
+* serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
+  of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
+  time (29), so a user can check a pair before setting it.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS
 from dr_controller.wire import decode_displacement
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+from dr_interfaces.srv import EvaluatePair
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
@@ -76,6 +80,7 @@ class SupervisorNode(Node):
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
                                  raw=True)
         self.create_timer(0.1, self._watch_request)
+        self.create_service(EvaluatePair, '~/evaluate_pair', self._evaluate_pair)
 
     def _start(self, reason: str = 'supervisor started') -> None:
         self.supervisor = Supervisor(self.config)
@@ -90,6 +95,30 @@ class SupervisorNode(Node):
             k_hat=self.supervisor.k_hat, c_hat=self.supervisor.c_hat,
             frequency_hz=self.supervisor.frequency_hz))
         self.get_logger().info(f'{reason}; first event at sample {self._next_event}')
+
+    def _evaluate_pair(self, request: EvaluatePair.Request,
+                       response: EvaluatePair.Response) -> EvaluatePair.Response:
+        """Spectrum of (5) on the nominal plant for the requested (gain, delay)."""
+        from .spectrum import coupled_spectrum, settling_time
+
+        nominal = self.config.nominal
+        try:
+            spectrum = coupled_spectrum(nominal.primary, nominal.absorber, request.gain,
+                                        request.delay)
+        except ValueError as err:
+            response.stable = False
+            response.spectral_abscissa = response.settling_time = float('nan')
+            response.message = f'cannot evaluate: {err}'
+            return response
+        sigma = float(spectrum.spectral_abscissa)
+        response.stable = sigma < 0
+        response.spectral_abscissa = sigma
+        response.settling_time = settling_time(sigma, self.config.thresholds.settle_fraction)
+        response.roots_re = [float(r.real) for r in spectrum.roots]
+        response.roots_im = [float(r.imag) for r in spectrum.roots]
+        response.message = (f'{"stable" if sigma < 0 else "UNSTABLE"} on the nominal plant: '
+                            f'sigma = {sigma:.4g} 1/s')
+        return response
 
     # ---------------------------------------------------------------- data
     def _on_sample(self, data: bytes) -> None:
