@@ -111,7 +111,7 @@ def single_step(g_measured: complex, gain: float, delay: float, absorber_mass: f
 def rms(signal: ArrayLike) -> float:
     """Root mean square of a window [same unit as the signal]."""
     x = np.asarray(signal, dtype=float)
-    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+    return math.sqrt(float(np.dot(x, x)) / x.size) if x.size else math.nan
 
 
 def cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:

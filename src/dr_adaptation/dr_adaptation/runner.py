@@ -8,11 +8,18 @@ k, and a new pair applies from sample k + 1.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
-from dr_controller.delay_law import DelayedFeedbackController
+from dr_controller.delay_law import (
+    BatchDelayBuffer,
+    DelayedFeedbackController,
+    delayed_feedback,
+    saturate,
+    split_delay,
+)
 from dr_plant_sim.batch import BatchSampledPlant
 from dr_plant_sim.sampled import SampledPlant
 from numpy.typing import NDArray
@@ -93,12 +100,21 @@ class BatchRecord(NamedTuple):
     decisions: list[list[Decision]]
 
 
-def run_batch(scenarios: Sequence[Scenario]) -> BatchRecord:
+def run_batch(scenarios: Sequence[Scenario], block: int = 256) -> BatchRecord:
     """Run many scenarios at once, vectorised over scenarios.
 
-    The plant and the controller law advance all scenarios with one array operation per
-    sample; each scenario's supervisor is called only at its own events. All scenarios
-    must share the sample rate, the duration and the plant's number of DOFs.
+    The plant and the controller law advance all scenarios with a few array operations
+    per sample; each scenario's supervisor is called only at its own events, with the
+    same windows as :func:`run_scenario`. All scenarios must share the sample rate, the
+    duration and the plant's number of DOFs.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The scenarios (S of them).
+    block : int
+        Samples gathered time-major before they are stored per scenario (speed only:
+        writing one sample of S scenarios into (S, n) arrays touches S pages).
     """
     if not scenarios:
         msg = 'run_batch needs at least one scenario'
@@ -113,23 +129,56 @@ def run_batch(scenarios: Sequence[Scenario]) -> BatchRecord:
     delay = np.array([s.controller.delay for s in scenarios], dtype=float)
     enabled = np.array([s.controller.enabled for s in scenarios], dtype=bool)
     max_force = np.array([s.controller.max_force for s in scenarios], dtype=float)
+    capacity = max(2, max(math.floor(s.controller.max_delay * fs) + 2 for s in scenarios))
+    buffer = BatchDelayBuffer(capacity, count)
     next_events = np.array([s.next_event_sample for s in supervisors])
+    next_due = int(next_events.min())
     decisions: list[list[Decision]] = [[] for _ in scenarios]
-    rows = np.arange(count)
-    from dr_controller.delay_law import batch_command
+    pending_p = np.zeros((block, count))
+    pending_a = np.zeros((block, count))
+    first = 0  # the first sample not yet stored per scenario
 
+    def store(upto: int) -> None:
+        nonlocal first
+        if upto > first:
+            x_p[:, first:upto] = pending_p[:upto - first].T
+            x_a[:, first:upto] = pending_a[:upto - first].T
+            first = upto
+
+    def split() -> tuple[int | np.ndarray, np.ndarray, np.ndarray]:
+        """The delays in whole samples and fractions, and where u is not zero."""
+        whole, alpha = split_delay(delay * fs)
+        common = int(whole[0]) if whole.min() == whole.max() else whole
+        return common, alpha, enabled & (gain != 0.0)  # as DelayedFeedbackController
+
+    whole, alpha, active = split()
+    limited = bool(max_force.any())
     for k in range(n):
         sample = plant.read()
-        x_p[:, k], x_a[:, k] = sample.x_p, sample.x_a
-        u = batch_command(x_a, rows, k, gain, delay * fs, enabled, max_force)
-        due = np.flatnonzero(next_events == k)  # their new pairs apply from k + 1
-        for i in due:
-            sup = supervisors[i]
-            start = max(0, k + 1 - sup.history_length)
-            decision = sup.on_event(k, x_p[i, start:k + 1], x_a[i, start:k + 1])
-            decisions[i].append(decision)
-            if decision.pair_changed:
-                gain[i], delay[i], enabled[i] = decision.gain, decision.delay, decision.enabled
-            next_events[i] = decision.next_event_sample
+        pending_p[k - first] = sample.x_p
+        pending_a[k - first] = sample.x_a
+        buffer.push(k, sample.x_a)
+        u = delayed_feedback(gain, buffer.delayed_split(k, whole, alpha))
+        if limited:
+            u, _ = saturate(u, max_force)
+        u = np.where(active, u, 0.0)
+        if k == next_due:
+            store(k + 1)
+            due = np.flatnonzero(next_events == k)  # their new pairs apply from k + 1
+            for i in due:
+                sup = supervisors[i]
+                start = max(0, k + 1 - sup.history_length)
+                decision = sup.on_event(k, x_p[i, start:k + 1], x_a[i, start:k + 1])
+                decisions[i].append(decision)
+                if decision.pair_changed:
+                    gain[i], delay[i] = decision.gain, decision.delay
+                    enabled[i] = decision.enabled
+                next_events[i] = decision.next_event_sample
+            whole, alpha, active = split()
+            waiting = next_events[next_events >= 0]
+            next_due = int(waiting.min()) if waiting.size else -1
+        elif k + 1 - first == block:
+            store(k + 1)
         plant.write(u)
+    store(n)
     return BatchRecord(fs, x_p, x_a, decisions)

@@ -80,6 +80,7 @@ class Decision(NamedTuple):
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
+_new_decision = tuple.__new__
 
 
 class Supervisor:
@@ -113,6 +114,9 @@ class Supervisor:
         #: (gain, delay, enabled, k_hat, c_hat, step) before the last pair change.
         self._before: tuple[float, float, bool, float, float, int] | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
+        self._window_for = math.nan
+        self._window = 0
+        self._history_length = self._needed_history()
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
     # ----------------------------------------------------------------- sizes
@@ -122,7 +126,11 @@ class Supervisor:
 
     def _window_samples(self) -> int:
         """N_c nominal periods in samples: the data window of (22)."""
-        return max(1, round(self.config.correction.cycles_per_window * self._period_samples()))
+        if self._window_for != self.frequency_hz:  # computed once per f^ (a hot path)
+            self._window_for = self.frequency_hz
+            self._window = max(1, round(self.config.correction.cycles_per_window
+                                        * self._period_samples()))
+        return self._window
 
     def _monitor_spacing(self) -> int:
         if math.isnan(self.frequency_hz):
@@ -132,6 +140,9 @@ class Supervisor:
     @property
     def history_length(self) -> int:
         """How many of the most recent samples :meth:`on_event` may need."""
+        return self._history_length
+
+    def _needed_history(self) -> int:
         needed = self._detection_samples
         if not math.isnan(self.frequency_hz):
             needed = max(needed, self._window_samples(),
@@ -169,13 +180,13 @@ class Supervisor:
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
         self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step)
-        if not (np.all(np.isfinite(xp[-since_last:])) and np.all(np.isfinite(xa[-since_last:]))):
+        # One pass over the new samples: the peak is NaN or inf if any sample is.
+        peak = max(float(np.abs(xp[-since_last:]).max()), float(np.abs(xa[-since_last:]).max()))
+        if not math.isfinite(peak):
             return self._finish(sample, EventKind.MONITOR, self.state,
                                 'non-finite sample in the data; holding the pair',
                                 rms_p=math.nan, rms_a=math.nan)
         bound = self.config.safety.max_displacement
-        peak = max(float(np.max(np.abs(xp[-since_last:]))),
-                   float(np.max(np.abs(xa[-since_last:]))))
         if bound > 0 and peak > bound:
             return self._safety_stop(
                 sample, f'displacement {peak:.3g} m above the bound {bound:.3g} m')
@@ -242,7 +253,7 @@ class Supervisor:
         if not estimate.frequency_hz > 0:
             return f'frequency detection gave {estimate.frequency_hz} Hz'
         self.frequency_hz = float(estimate.frequency_hz)
-        if self.history_length > self._detection_samples:
+        if self._needed_history() > self._detection_samples:
             self.frequency_hz = math.nan
             msg = (f'detection.window {self.config.detection.window} s is shorter than '
                    f'{self.config.correction.cycles_per_window} cycles at '
@@ -403,9 +414,8 @@ class Supervisor:
                 candidates.append(self._correction_sample)
             next_event = min(candidates)
         self.next_event_sample = next_event
-        return Decision(
-            sample=sample, time=sample / self.sample_rate_hz, kind=kind, state=state,
-            reason=reason, step=self.step, gain=self.gain, delay=self.delay,
-            enabled=self.enabled, pair_changed=changed, k_hat=self.k_hat, c_hat=self.c_hat,
-            dk=dk, dc=dc, g_measured=g_measured, rms_x_p=rms_p, rms_x_a=rms_a,
-            frequency_hz=self.frequency_hz, next_event_sample=next_event)
+        # Positional, in the field order of Decision (keywords cost twice as much here).
+        return _new_decision(Decision, (
+            sample, sample / self.sample_rate_hz, kind, state, reason, self.step, self.gain,
+            self.delay, self.enabled, changed, self.k_hat, self.c_hat, dk, dc, g_measured,
+            rms_p, rms_a, self.frequency_hz, next_event))
