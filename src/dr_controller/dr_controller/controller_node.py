@@ -173,20 +173,29 @@ class ControllerNode(Node):
             self._blocked_since = time.monotonic()
 
     def _send(self, command: Command) -> None:
+        """Publish the command of the next sample to command."""
+        self._publish(command)
+        self._next_command = command.sample + 1
+
+    def _publish(self, command: Command) -> None:
         sec, nanosec = stamp_of_sample(command.sample, self.config.sample_rate_hz)
         self._publisher.publish(encode_actuation(sec, nanosec, *command))
-        self._next_command = command.sample + 1
 
     # ---------------------------------------------------------------- watchdogs
     def _watch(self) -> None:
         now = time.monotonic()
         config = self.config
-        if (self._newest is not None and not self._watchdog_tripped
+        # In lockstep, samples also stop while this node holds commands at the
+        # supervisor's horizon: that stall is its own, not a lost plant.
+        holding = self._sync and self._next_command > self._horizon
+        if (self._newest is not None and not self._watchdog_tripped and not holding
                 and now - self._last_sample_wall > config.watchdog_timeout):
             self._watchdog_tripped = True
             self.watchdog_trips += 1
+            # A zero for the plant; it takes no command's place (the ones owed are sent
+            # when samples resume).
             sample = max(self._next_command, self._newest + 1)
-            self._send(Command(sample, 0.0, self.law.gain, self.law.delay, False, False))
+            self._publish(Command(sample, 0.0, self.law.gain, self.law.delay, False, False))
             self.get_logger().warning(
                 f'no sample for {config.watchdog_timeout:g} s (last: {self._newest}): '
                 'output zero until samples resume')
