@@ -284,11 +284,11 @@ def test_watchdog_sends_one_zero_command_after_the_timeout(harness) -> None:
     h.spin_for(3 * timeout)
     assert len(h.commands) == 51, 'the zero is sent once, not repeatedly'
     assert h.controller.watchdog_trips == 1
-    # Samples resume: the controller answers again, with the pair it kept.
+    # Samples resume: the controller answers each, from sample 50 (the zero took no
+    # command's place), with the pair it kept.
     h.feed(range(50, 80), x_a_known)
     assert h.spin_until(lambda: h.commands[-1].sample == 79)
-    resumed = [c for c in h.commands[51:] if c.sample >= 51]
-    assert_commands(resumed, range(51, 80), 100.0, 0.005, x_a_known)
+    assert_commands(h.commands[51:], range(50, 80), 100.0, 0.005, x_a_known)
 
 
 # ------------------------------------------------------------------ bad samples
@@ -399,12 +399,12 @@ def test_lockstep_pair_applies_from_its_sample_while_held_at_the_horizon(harness
     assert_commands(h.commands[41:115], range(41, 115), 200.0, 0.0153, x_a_known)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'controller_node.py _watch: in lockstep the watchdog trips while the controller itself '
-    'holds commands at the supervisor horizon (the plant is waiting for them); its zero '
-    'command goes through _send, which moves _next_command past the commands still owed, '
-    'so they are never sent and the lockstep plant times out'))
 def test_lockstep_watchdog_does_not_skip_commands_held_at_the_horizon(harness) -> None:
+    """Held at the horizon, the stall is the controller's own: no zero, no skipped command.
+
+    Found by this test (then an xfail): the watchdog's zero went through ``_send`` and
+    moved past the command the plant waited for (fixed in a81766a).
+    """
     h = harness(gain=100.0, delay=0.0102, lockstep=True, watchdog_timeout=0.2,
                 supervisor_timeout=60.0)
     h.publish_status(next_event_sample=40)
@@ -414,7 +414,7 @@ def test_lockstep_watchdog_does_not_skip_commands_held_at_the_horizon(harness) -
     h.publish_status(next_event_sample=-1, sample=40)
     h.spin_until(lambda: len(h.commands) >= 52, timeout=1.0)
     table = by_sample(h.commands)
-    # Every sample the plant waits for gets exactly one command, that of the law (seen:
+    # Every sample the plant waits for gets exactly one command, that of the law (was:
     # no command for 41, a zero with enabled = False for 42, then the law from 43).
     counts = {k: len(table.get(k, [])) for k in range(52)}
     assert [k for k, count in counts.items() if count != 1] == []
