@@ -13,6 +13,10 @@ CONSOLE_SCRIPTS = [
     'adaptation_supervisor = dr_adaptation.supervisor_node:main',
     'dr-simulate = dr_adaptation.cli.simulate:main',
     'dr-design = dr_adaptation.cli.design:main',
+    'recorder = dr_adaptation.recorder_node:main',
+    'dr-replay = dr_adaptation.cli.replay:main',
+    'dr-report = dr_adaptation.cli.report:main',
+    'dr-export = dr_adaptation.cli.export:main',
     'dr-experiment = dr_adaptation.cli.experiment:main',
 ]
 

@@ -110,7 +110,8 @@ def main() -> int:
             if k % 100 == 99:
                 print(f'published {k + 1}', flush=True)
         for publisher in (samples, commands, status):
-            publisher.wait_for_all_acked(Duration(seconds=10.0))
+            acked = publisher.wait_for_all_acked(Duration(seconds=10.0))
+            print(f'acked {publisher.topic_name} {acked}', flush=True)
         print(f'done {record.time.size}', flush=True)
         return 0
     finally:

@@ -1,0 +1,308 @@
+"""The ``recorder`` node: every message of an experiment into a rosbag2 bag.
+
+Subscribes, as serialized messages (``raw=True``: no deserialization), to
+``displacements``, ``actuation``, ``adaptation_status``, ``/clock`` and
+``/parameter_events`` (all nodes' parameter events, unfiltered: the controller's pair
+changes are among them), with the QoS of :mod:`dr_controller.topics`, and writes them
+with :class:`dr_adaptation.bag.BagWriter`.
+
+Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock`` for
+``/clock``; parameter events and unstamped messages get the newest such time received
+(the receive time in the data's time base). A replay is thus time-true in sim time.
+
+Loss: in lockstep nothing is dropped (reliable, KEEP_ALL; the counts and any gaps in the
+sample indices are logged at the end). Every ``flush_period`` of data and of wall time
+the open split file is closed and ``metadata.yaml`` rewritten: a SIGKILL loses at most
+the open split, i.e. less than ``flush_period`` of data (and at most ``flush_period`` +
+0.05 s of wall time of messages), plus what the middleware had not yet delivered.
+SIGINT / SIGTERM close the bag cleanly (and merge the splits into one file).
+
+Parameters: ``bag_path`` (required), ``storage`` (mcap | sqlite3), ``flush_period``
+[s of data, 0 < p <= 1], ``overwrite``, ``merge``, ``scenario_file`` (copied into the
+bag directory as ``scenario.yaml``), ``idle_timeout`` [s of wall time without messages,
+after the first one, before the recorder closes the bag and exits; 0 = never],
+``min_free_mb`` [refuse to start with less free disk].
+"""
+
+from __future__ import annotations
+
+import signal
+import struct
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from dr_controller.node_runtime import make_executor, request_exit, spin_until_finished
+from dr_controller.topics import (
+    ACTUATION,
+    ADAPTATION_STATUS,
+    CLOCK,
+    CLOCK_QOS,
+    DISPLACEMENTS,
+    SAMPLE_QOS,
+    STATUS_QOS,
+)
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterEvent
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+
+from .bag import TOPICS, BagError, BagWriter, leading_time_ns, software_version, write_provenance
+
+PARAMETER_EVENTS = '/parameter_events'
+#: ``/clock`` is best effort (CLOCK_QOS); a deeper reader queue than rclpy's time source
+#: uses keeps a burst of clock messages instead of the newest one only.
+RECORD_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                              reliability=ReliabilityPolicy.BEST_EFFORT,
+                              durability=CLOCK_QOS.durability)
+#: Graph name -> (message type, QoS) of every recorded topic.
+SUBSCRIPTIONS = {
+    DISPLACEMENTS: (DisplacementSample, SAMPLE_QOS),
+    ACTUATION: (ActuationCommand, SAMPLE_QOS),
+    ADAPTATION_STATUS: (AdaptationStatus, STATUS_QOS),
+    CLOCK: (ClockMsg, RECORD_CLOCK_QOS),
+    PARAMETER_EVENTS: (ParameterEvent, qos_profile_parameter_events),
+}
+#: On SIGINT / SIGTERM, keep writing until no message came for this long [s]...
+DRAIN_QUIET_S = 0.2
+#: ...but at most this long [s].
+DRAIN_MAX_S = 3.0
+_UINT32 = struct.Struct('<I')
+_UINT64 = struct.Struct('<Q')
+
+
+def sample_index(data: bytes) -> int:
+    """``sample`` of a serialized (little-endian CDR) DisplacementSample.
+
+    Layout after the 4-byte encapsulation header: stamp (8 bytes), frame_id (uint32
+    length including the NUL, then the characters), padding to 8, uint64 sample.
+    """
+    length = _UINT32.unpack_from(data, 12)[0]
+    offset = (12 + length + 7) & ~7  # relative to the CDR body
+    return int(_UINT64.unpack_from(data, 4 + offset)[0])
+
+
+class RecorderNode(Node):
+    """The recorder (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('recorder', **kwargs)
+        fixed = {'read_only': True}
+        self.declare_parameter('bag_path', '', ParameterDescriptor(
+            description='bag directory to create', **fixed))
+        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
+            description='storage plugin: mcap or sqlite3', **fixed))
+        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
+            description='close a split file after this much data (and wall time) [s]',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)],
+            **fixed))
+        self.declare_parameter('overwrite', False, ParameterDescriptor(
+            description='replace an existing bag at bag_path', **fixed))
+        self.declare_parameter('merge', True, ParameterDescriptor(
+            description='merge the split files into one on a clean close', **fixed))
+        self.declare_parameter('scenario_file', '', ParameterDescriptor(
+            description='scenario (parameter file) to store beside the bag', **fixed))
+        self.declare_parameter('idle_timeout', 0.0, ParameterDescriptor(
+            description='close and exit after this long without messages [s]; 0 = never',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)],
+            **fixed))
+        self.declare_parameter('min_free_mb', 64.0, ParameterDescriptor(
+            description='refuse to start with less free disk space [MiB]', **fixed))
+        value = self.get_parameter
+        bag_path = str(value('bag_path').value)
+        if not bag_path:
+            msg = 'bag_path is required (the bag directory to create)'
+            raise ValueError(msg)
+        storage = str(value('storage').value)
+        self.flush_period = float(value('flush_period').value)
+        self.idle_timeout = float(value('idle_timeout').value)
+        scenario_file = str(value('scenario_file').value)
+        scenario_text = None
+        if scenario_file:
+            try:
+                scenario_text = Path(scenario_file).read_text(encoding='utf-8')
+            except OSError as err:
+                msg = f'scenario_file {scenario_file}: cannot read it ({err.strerror})'
+                raise ValueError(msg) from err
+        self._names = {graph: self.resolve_topic_name(graph) for graph in SUBSCRIPTIONS}
+        specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
+        version = software_version()
+        self.writer = BagWriter(
+            bag_path, specs, storage=storage, overwrite=bool(value('overwrite').value),
+            merge=bool(value('merge').value),
+            custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
+            min_free_bytes=int(float(value('min_free_mb').value) * 2**20))
+        write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
+                         extra={'scenario_source': scenario_file or None,
+                                'flush_period': self.flush_period, 'storage': storage})
+        self._flush_ns = round(self.flush_period * 1e9)
+        self._newest = 0
+        self._first_sample = self._last_sample = -1
+        self._gaps: list[int] = []  # samples after which one or more were missing
+        self._started_wall: float | None = None
+        self._last_message_wall = time.monotonic()
+        self._failed: str | None = None
+        self._closed = False
+        for graph, (msg_type, qos) in SUBSCRIPTIONS.items():
+            name = self._names[graph]
+            stamped = TOPICS[graph].stamped
+            self.create_subscription(
+                msg_type, graph,
+                lambda data, n=name, s=stamped, g=graph: self._on_message(n, s, g, data),
+                qos, raw=True)
+        period = min(0.05, self.flush_period / 4)
+        self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'recording {", ".join(self._names.values())} to {self.writer.path} '
+            f'({storage}, flush every {self.flush_period:g} s)')
+
+    # ------------------------------------------------------------------ data
+    def _on_message(self, name: str, stamped: bool, graph: str, data: bytes) -> None:
+        if self._closed:
+            return
+        now = time.monotonic()
+        if self._started_wall is None:
+            self._started_wall = now
+        self._last_message_wall = now
+        timestamp = leading_time_ns(data) if stamped else 0
+        if timestamp:
+            self._newest = max(self._newest, timestamp)
+        else:
+            timestamp = self._newest
+        if graph == DISPLACEMENTS:
+            self._track_sample(sample_index(data))
+        writer = self.writer
+        try:
+            if writer.pending and writer.open_span(timestamp) >= self._flush_ns:
+                writer.split()
+            writer.write(name, timestamp, data)
+        except BagError as err:
+            self._fail(str(err))
+
+    def _track_sample(self, sample: int) -> None:
+        if self._first_sample < 0:
+            self._first_sample = sample
+        elif sample != self._last_sample + 1:
+            self._gaps.append(self._last_sample)
+        self._last_sample = sample
+
+    def _on_timer(self) -> None:
+        if self._closed:
+            return
+        writer = self.writer
+        try:
+            if writer.pending and writer.split_age[1] >= self.flush_period:
+                writer.split()
+        except BagError as err:
+            self._fail(str(err))
+        if (self.idle_timeout > 0 and self._started_wall is not None
+                and time.monotonic() - self._last_message_wall > self.idle_timeout):
+            self.close()
+            request_exit(self, 0, f'recorder: no message for {self.idle_timeout:g} s; '
+                         'bag closed')
+
+    def _fail(self, why: str) -> None:
+        self._failed = why
+        self.get_logger().error(f'recording stopped: {why}')
+        self.writer.abort()
+        self._closed = True
+        request_exit(self, 1, f'recorder: {why}; the bag keeps the files closed before')
+
+    # ------------------------------------------------------------------ the end
+    def summary(self) -> str:
+        """Counts per topic, the sample range and any gaps, and the recording rate."""
+        counts = self.writer.counts
+        total = sum(counts.values())
+        elapsed = (self._last_message_wall - self._started_wall
+                   if self._started_wall is not None else 0.0)
+        parts = ', '.join(f'{topic} {count}' for topic, count in counts.items())
+        text = f'{total} messages ({parts})'
+        if self._first_sample >= 0:
+            span = self._last_sample - self._first_sample + 1
+            text += (f'; samples {self._first_sample}..{self._last_sample}: '
+                     + ('no gaps' if not self._gaps else
+                        f'{len(self._gaps)} gap(s), first after sample {self._gaps[0]}, '
+                        f'{span - counts[self._names[DISPLACEMENTS]]} missing'))
+        if elapsed > 0:
+            text += f'; {total / elapsed:.0f} msg/s over {elapsed:.2f} s'
+        return text
+
+    def drain(self, executor: Any) -> None:
+        """Write what the middleware has delivered: spin until it is quiet, then return."""
+        deadline = time.monotonic() + DRAIN_MAX_S
+        while not self._closed and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() - self._last_message_wall > DRAIN_QUIET_S:
+                break
+
+    def close(self) -> None:
+        """Close the bag (idempotent) and log what it holds."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.writer.close()
+        except BagError as err:
+            self.get_logger().error(f'closing the bag failed: {err}')
+            return
+        self.get_logger().info(f'bag {self.writer.path} closed: {self.summary()}')
+
+    def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run dr_adaptation recorder``.
+
+    SIGINT / SIGTERM stop the recording cleanly: the messages the middleware has
+    already delivered are written first (until none has come for ``DRAIN_QUIET_S``, at
+    most ``DRAIN_MAX_S``), then the bag is closed. A second signal skips that wait.
+    Exit codes: 0 after a signal or the idle timeout (the bag closed cleanly), 1 if
+    writing failed, 2 for bad parameters or an unwritable / full target.
+    """
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    signals: list[int] = []
+    try:
+        try:
+            node = RecorderNode()
+        except (BagError, ValueError) as err:
+            print(f'error: recorder: {err}', file=sys.stderr, flush=True)
+            return 2
+        recorder = node
+
+        def on_signal(number: int, _frame: object) -> None:
+            signals.append(number)
+            if len(signals) > 1:
+                raise KeyboardInterrupt
+            request_exit(recorder, 0, '')
+
+        for number in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(number, on_signal)
+        print(f'recorder: ready, recording to {node.writer.path}', flush=True)
+        executor = make_executor('events')
+        code = spin_until_finished(executor, [node])
+        if signals and len(signals) == 1:
+            node.drain(executor)
+    except KeyboardInterrupt:
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

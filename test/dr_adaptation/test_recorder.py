@@ -1,0 +1,267 @@
+"""The recorder node, launch-free: a test publisher and the recorder in subprocesses.
+
+The publisher (bag_publisher.py beside this file) publishes an offline run on the
+experiment's topics; the recorder writes the bag; the bag is read back with rosbags
+(in a subprocess without dr_interfaces for the round trip). Kill tests: SIGINT closes
+the bag cleanly; after SIGKILL the bag holds everything up to the last flush, at most
+``flush_period`` of data behind what was published.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import queue
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from dr_adaptation.bag import contiguous_samples, read_run  # noqa: E402
+from dr_adaptation.replay import differing_fields  # noqa: E402
+from dr_adaptation.runner import run_scenario  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+
+from dr_adaptation import bag  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+HERE = Path(__file__).resolve().parent
+PUBLISHER = HERE / 'bag_publisher.py'
+SCENARIO = HERE.parents[1] / 'config' / 'paper_sim.yaml'
+# Discovery and start-up take about a second here; 30 s leaves room for a loaded 2-core
+# CI machine without letting a broken middleware hang the suite.
+TIMEOUT_S = 30.0
+
+
+def _load(name: str):  # noqa: ANN202
+    spec = importlib.util.spec_from_file_location(name, HERE / f'{name}.py')
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+publisher_module = _load('bag_publisher')
+
+
+class Process:
+    """A subprocess whose stdout lines are collected by a thread (readable with timeouts)."""
+
+    def __init__(self, args: list[str]) -> None:
+        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, bufsize=1)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        self.stderr = ''
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            self.lines.put(line.rstrip('\n'))
+
+    def wait_for(self, prefix: str, timeout: float = TIMEOUT_S) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.05)
+            except queue.Empty:
+                if self.popen.poll() is not None and self.lines.empty():
+                    break
+                continue
+            self.seen.append(line)
+            if line.startswith(prefix):
+                return line
+        self.stop()
+        msg = f'no line {prefix!r} from {self.popen.args}; got {self.seen[-5:]}, {self.stderr}'
+        raise AssertionError(msg)
+
+    def finish(self, timeout: float = TIMEOUT_S) -> int:
+        code = self.popen.wait(timeout=timeout)
+        assert self.popen.stderr is not None
+        self.stderr = self.popen.stderr.read()
+        while not self.lines.empty():
+            self.seen.append(self.lines.get())
+        return code
+
+    def stop(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.kill()
+        self.finish()
+
+
+def start_recorder(path: Path, *parameters: str) -> Process:
+    args = [sys.executable, '-m', 'dr_adaptation.recorder_node', '--ros-args',
+            '-p', f'bag_path:={path}', '-p', f'scenario_file:={SCENARIO}']
+    for item in parameters:
+        args += ['-p', item]
+    process = Process(args)
+    process.wait_for('recorder: ready')
+    return process
+
+
+def start_publisher(duration: float, rate: float = 0.0) -> Process:
+    return Process([sys.executable, str(PUBLISHER), '--duration', str(duration),
+                    '--rate', str(rate)])
+
+
+@pytest.fixture
+def processes() -> Iterator[list[Process]]:
+    started: list[Process] = []
+    try:
+        yield started
+    finally:
+        for process in started:
+            process.stop()
+
+
+# ----------------------------------------------------------------------------- round trip
+def test_round_trip_every_message_and_value(tmp_path: Path, processes) -> None:  # noqa: ANN001
+    path = tmp_path / 'bag'
+    recorder = start_recorder(path)
+    processes.append(recorder)
+    publisher = start_publisher(4.0)  # unthrottled: bursts of thousands of messages
+    processes.append(publisher)
+    publisher.wait_for('done')  # every message acknowledged by the recorder's readers
+    recorder.popen.send_signal(signal.SIGINT)  # it writes what was delivered, then closes
+    assert recorder.finish() == 0, recorder.stderr
+    log = recorder.stderr + '\n'.join(recorder.seen)
+    assert 'samples 0..3999: no gaps' in log, log
+    record = run_scenario(publisher_module.scenario(4.0))
+    n = record.time.size
+    run = read_run(path)
+    assert run.counts['/displacements'] == n and run.counts['/actuation'] == n
+    assert run.counts['/adaptation_status'] == 1 + len(record.decisions)
+    assert contiguous_samples(run) == n
+    np.testing.assert_array_equal(run.x_p, record.x_p)
+    np.testing.assert_array_equal(run.x_a, record.x_a)
+    np.testing.assert_array_equal(run.commands['u'], record.u)
+    assert all(differing_fields(a, b) == [] for a, b in zip(run.decisions, record.decisions,
+                                                             strict=True))
+    assert (path / 'scenario.yaml').read_text() == SCENARIO.read_text()
+    assert sorted(p.name for p in path.glob('*.mcap')) == ['bag.mcap']  # merged on close
+    # Read back by rosbags alone, from the definitions stored in the bag.
+    code = textwrap.dedent(f"""
+        import sys
+        sys.modules['dr_interfaces'] = None
+        from pathlib import Path
+        from rosbags.highlevel import AnyReader
+        with AnyReader([Path({str(path)!r})]) as reader:
+            counts = {{t: i.msgcount for t, i in reader.topics.items()}}
+            conns = [c for c in reader.connections if c.topic == '/displacements']
+            xs = [reader.deserialize(d, c.msgtype).x_a for c, _, d in reader.messages(conns)]
+        print(counts['/displacements'], counts['/actuation'], len(xs), repr(xs[-1]))
+    """)
+    env = {k: v for k, v in os.environ.items() if k not in ('AMENT_PREFIX_PATH', 'PYTHONPATH')}
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True, env=env).stdout.split()
+    assert out[:3] == [str(n)] * 3 and float(out[3]) == record.x_a[-1]
+
+
+def test_type_hashes_and_qos_are_what_rclpy_reports() -> None:
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from dr_controller import topics
+    from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+
+    types = {bag.DISPLACEMENT_TYPE: (DisplacementSample, 'displacements', topics.SAMPLE_QOS),
+             bag.ACTUATION_TYPE: (ActuationCommand, 'actuation', topics.SAMPLE_QOS),
+             bag.STATUS_TYPE: (AdaptationStatus, 'adaptation_status', topics.STATUS_QOS),
+             bag.CLOCK_TYPE: (Clock, '/clock', topics.CLOCK_QOS),
+             bag.PARAMETER_EVENT_TYPE: (ParameterEvent, '/hash_probe_events', 10)}
+    context = Context()
+    rclpy.init(context=context)
+    node = None
+    try:
+        node = Node('hash_probe', context=context)
+        for msgtype, (message, topic, qos) in types.items():
+            node.create_publisher(message, topic, qos)
+            (info,) = node.get_publishers_info_by_topic(topic)
+            assert info.topic_type == msgtype
+            assert str(info.topic_type_hash) == bag.type_hash(msgtype)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    # The bag's offered QoS are topics.py's profiles.
+    for graph, profile in (('displacements', topics.SAMPLE_QOS),
+                           ('adaptation_status', topics.STATUS_QOS), ('/clock', topics.CLOCK_QOS)):
+        qos = bag.TOPICS[graph].qos
+        assert qos.history.name == profile.history.name
+        assert qos.reliability.name == profile.reliability.name
+        assert qos.durability.name == profile.durability.name
+        if profile.history.name == 'KEEP_LAST':
+            assert qos.depth == profile.depth
+
+
+# ----------------------------------------------------------------------------- signals
+def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # noqa: ANN001
+    path = tmp_path / 'bag'
+    recorder = start_recorder(path, 'flush_period:=0.5')
+    processes.append(recorder)
+    publisher = start_publisher(4.0, rate=1000.0)
+    processes.append(publisher)
+    published = int(publisher.wait_for('published 2000').split()[1])
+    recorder.popen.send_signal(signal.SIGINT)
+    assert recorder.finish() == 0, recorder.stderr
+    assert 'closed:' in recorder.stderr + '\n'.join(recorder.seen)
+    run = read_run(path)
+    assert sorted(p.name for p in path.glob('*.mcap')) == ['bag.mcap']
+    count = contiguous_samples(run)
+    assert count == run.sample.size  # from 0, no gap
+    # Everything received up to the signal is in the bag (some ms of data in flight).
+    assert published - 100 <= count <= 4000
+
+
+@pytest.mark.parametrize('storage', [
+    'mcap', pytest.param('sqlite3', marks=pytest.mark.integration)])
+def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage: str) -> None:  # noqa: ANN001
+    path = tmp_path / 'bag'
+    flush_period = 0.5
+    recorder = start_recorder(path, f'flush_period:={flush_period}', f'storage:={storage}')
+    processes.append(recorder)
+    publisher = start_publisher(4.0, rate=1000.0)  # real time: 1 s of data a second
+    processes.append(publisher)
+    published = int(publisher.wait_for('published 2500').split()[1])
+    recorder.popen.send_signal(signal.SIGKILL)
+    recorder.finish()
+    run = read_run(path)
+    count = contiguous_samples(run)
+    assert count == run.sample.size
+    lost = published - count
+    print(f'SIGKILL ({storage}, flush_period {flush_period} s): {published} samples '
+          f'published before the kill, {count} in the bag, {lost} lost')
+    # At most flush_period of data (500 samples) in the open split, plus what was in
+    # flight: 0.1 s of data allowed for a loaded machine.
+    assert lost <= flush_period * 1000 + 100
+    assert count > 0 and run.counts['/adaptation_status'] >= 1
+
+
+# ----------------------------------------------------------------------------- bad targets
+@pytest.mark.parametrize(('parameters', 'expected'), [
+    (['bag_path:={file}/bag'], 'cannot create the bag'),
+    (['bag_path:={dir}/bag', 'min_free_mb:=1e15'], 'MiB free'),
+    (['bag_path:={dir}/bag', 'storage:=rosbag1'], 'storage must be'),
+    (['bag_path:={dir}/bag', 'scenario_file:={dir}/none.yaml'], 'cannot read it'),
+])
+def test_bad_target_is_an_error_at_start(tmp_path: Path, parameters: list[str],
+                                         expected: str) -> None:
+    (tmp_path / 'file').write_text('')
+    args = [sys.executable, '-m', 'dr_adaptation.recorder_node', '--ros-args']
+    for item in parameters:
+        args += ['-p', item.format(file=tmp_path / 'file', dir=tmp_path)]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 2
+    assert expected in result.stderr
