@@ -1,0 +1,246 @@
+"""``dr-rig-emulator`` alone over loopback UDP, with this test as its bridge.
+
+The emulator runs as its console script (a process of its own, real time at 1 kHz); the
+test answers its samples over UDP and checks what the SamplePackets report back: the
+command applied to each interval (``command_sequence``, ``u_applied``), the flags, the
+timestamps, and the watchdog. Timing bounds leave room for a loaded 2-core machine: a
+tick may be late by milliseconds there, so the tests bound what the emulator guarantees
+(no zeroing before the watchdog time, zeroing within watchdog + T + the tick's
+lateness) rather than the machine's jitter.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import struct
+import time
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+from dr_plant_sim.protocol import (
+    CommandFlag,
+    CommandPacket,
+    SampleFlag,
+    SamplePacket,
+    encode_command,
+)
+
+
+def _helpers() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        'rig_helpers', Path(__file__).with_name('rig_helpers.py'))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+rig = _helpers()
+T = rig.PERIOD
+WATCHDOG = 0.1
+# How late a tick may be on a loaded 2-core machine (sleep overshoot, other processes).
+SLACK = 0.05
+
+
+def u_of(k: int) -> float:
+    """Return a distinct command for each sample [N]."""
+    return 1e-3 * (k % 7) + 1e-4
+
+
+@pytest.fixture
+def client() -> Iterator[object]:
+    sock = rig.client_socket()
+    try:
+        yield sock
+    finally:
+        sock.close()
+
+
+def answer(sock: object, packet: SamplePacket, heartbeat: int, u: float | None = None,
+           flags: CommandFlag = CommandFlag.ENABLE, address: tuple[str, int] = ('', 0)) -> None:
+    value = u_of(packet.sequence) if u is None else u
+    sock.sendto(encode_command(CommandPacket(packet.sequence, value, heartbeat, flags)),  # type: ignore[attr-defined]
+                address)
+
+
+def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path: Path) -> None:
+    emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '1.5',  # type: ignore[attr-defined]
+                                   '--watchdog', str(WATCHDOG))
+    packets: list[SamplePacket] = []
+    heartbeat = 0
+    garbage = [
+        b'',  # short
+        b'DRCP\x01',  # short
+        encode_command(CommandPacket(1, 0.0, 0))[:-1],  # wrong length
+        struct.pack('<4sH', b'DRCP', 9) + bytes(26),  # wrong version
+        b'XXXX' + bytes(28),  # bad magic
+        bytes(encode_command(CommandPacket(1, 0.0, 0))[:-1]) + b'\x00',  # bad checksum
+    ]
+    nan_body = struct.pack('<4sHHQdI', b'DRCP', 1, 1, 1, math.nan, 0)
+    garbage.append(nan_body + struct.pack('<I', zlib.crc32(nan_body)))  # NaN u
+    try:
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            if packet.sequence == 300:
+                for data in garbage:
+                    client.sendto(data, emulator.address)  # type: ignore[attr-defined]
+            heartbeat += 1
+            answer(client, packet, heartbeat, address=emulator.address)
+            if packet.sequence == 600:  # once more: a duplicate, and one for the future
+                heartbeat += 1
+                answer(client, packet, heartbeat, address=emulator.address)
+                heartbeat += 1
+                answer(client, packet._replace(sequence=650), heartbeat,
+                       address=emulator.address)
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()
+    finally:
+        emulator.kill()
+    assert code == 0, output
+    # Every sample, in order, once; LAST on the last only.
+    assert [p.sequence for p in packets] == list(range(1500))
+    assert [bool(p.flags & SampleFlag.LAST) for p in packets] == [False] * 1499 + [True]
+    # Target timestamps: sample k at about k T (a late tick is late, never early).
+    for p in packets:
+        assert p.timestamp_ns >= round(p.sequence * T * 1e9)
+    lateness = sorted(p.timestamp_ns * 1e-9 - p.sequence * T for p in packets)
+    assert lateness[len(lateness) // 2] < 1e-3
+    assert all(math.isfinite(p.excitation) for p in packets)
+    # Each interval applied the newest command: normally the answer to the sample before.
+    on_time = [p for p in packets[1:] if not p.flags & SampleFlag.COMMAND_MISSED]
+    assert len(on_time) >= 0.8 * 1499, f'{1499 - len(on_time)} of 1499 ticks missed'
+    for p in on_time:
+        assert p.command_sequence == p.sequence - 1
+        assert p.u_applied == u_of(p.sequence - 1)
+        assert p.flags & SampleFlag.ACTUATOR_ENABLED
+        assert not p.flags & SampleFlag.WATCHDOG_TRIPPED
+    for p in packets[1:]:
+        if p.flags & SampleFlag.COMMAND_MISSED:  # held: the newest command before it
+            assert p.command_sequence < p.sequence - 1
+            assert p.u_applied == u_of(p.command_sequence)
+    assert packets[0].command_sequence == 2**64 - 1 and packets[0].u_applied == 0.0
+    # The summary counts what happened, the malformed packets by kind.
+    counters = summary['counters']
+    assert summary['finished'] and summary['samples'] == 1500 and summary['ticks'] == 1499
+    assert counters['on_time'] == len(on_time)
+    assert counters['on_time'] + counters['missed'] == 1499
+    assert counters['malformed'] == {'short': 2, 'wrong_length': 1, 'wrong_version': 1,
+                                     'bad_magic': 1, 'bad_checksum': 1, 'not_finite': 1}
+    assert counters['duplicate'] == 1 and counters['future'] == 1
+    assert counters['heartbeat_gaps'] == 0 and counters['watchdog_trips'] == 0
+    assert summary['round_trip_us']['count'] >= 1499
+    assert 990.0 < summary['achieved_rate_hz'] < 1010.0
+    assert 'samples in' in output and 'summary {' in output
+
+
+def test_watchdog_zeroes_the_output_in_the_stated_time_and_rearms(client: object,
+                                                                   tmp_path: Path) -> None:
+    emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '1.2',  # type: ignore[attr-defined]
+                                   '--watchdog', str(WATCHDOG))
+    packets: list[SamplePacket] = []
+    heartbeat = 0
+    last_answered = -1
+    try:
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            k = packet.sequence
+            if k <= 400 or k >= 800:  # silent for 0.4 s in between
+                heartbeat += 1
+                answer(client, packet, heartbeat, address=emulator.address)
+                if k <= 400:
+                    last_answered = k
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()
+    finally:
+        emulator.kill()
+    assert code == 0, output
+    by_k = {p.sequence: p for p in packets}
+    assert last_answered == 400 and len(by_k) == 1200
+    tripped = [p for p in packets if p.flags & SampleFlag.WATCHDOG_TRIPPED]
+    first = tripped[0]
+    waited = (first.timestamp_ns - by_k[last_answered].timestamp_ns) * 1e-9
+    # The last command arrived after sample 400 was sent, so never before WATCHDOG; the
+    # first tick after the timeout zeroes it: within WATCHDOG + T (+ that tick's delay).
+    assert WATCHDOG < waited <= WATCHDOG + T + SLACK, waited
+    for k in range(last_answered + 2, first.sequence):  # held until then
+        held = by_k[k]
+        assert held.flags & SampleFlag.ACTUATOR_ENABLED and not held.flags & (
+            SampleFlag.WATCHDOG_TRIPPED)
+        assert held.command_sequence == last_answered
+        assert held.u_applied == u_of(last_answered)
+    for p in tripped:
+        assert p.u_applied == 0.0 and not p.flags & SampleFlag.ACTUATOR_ENABLED
+    # It re-arms by itself at the first valid command again: the answer to sample 800
+    # acts from tick 801 (tick 800 still saw no command).
+    assert 800 <= tripped[-1].sequence <= 800 + round(SLACK / T)
+    assert all(p.flags & SampleFlag.ACTUATOR_ENABLED for p in packets[tripped[-1].sequence
+                                                                        + 5:])
+    counters = summary['counters']
+    assert counters['watchdog_trips'] == 1
+    assert counters['watchdog_ticks'] == len(tripped)
+
+
+def test_enable_bit_keepalives_and_waiting_for_the_bridge(client: object,
+                                                          tmp_path: Path) -> None:
+    emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.6',  # type: ignore[attr-defined]
+                                   '--watchdog', str(WATCHDOG), '--wait-for-bridge', '20')
+    packets: list[SamplePacket] = []
+    try:
+        time.sleep(0.3)
+        with pytest.raises(TimeoutError):  # it waits: nothing is sent yet
+            client.recv(2048)  # type: ignore[attr-defined]
+        heartbeat = 1
+        keepalive = CommandPacket(0, 0.0, heartbeat, CommandFlag.BRIDGE_TIMEOUT)
+        client.sendto(encode_command(keepalive), emulator.address)  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            heartbeat += 1
+            k = packet.sequence
+            if k < 200:  # u = 1 N, but ENABLE clear: zero force
+                answer(client, packet, heartbeat, u=1.0, flags=CommandFlag.NONE,
+                       address=emulator.address)
+            elif k < 400:  # enabled
+                answer(client, packet, heartbeat, address=emulator.address)
+            else:  # keep-alives only (the controller stopped, the bridge did not)
+                client.sendto(encode_command(keepalive._replace(sequence=k,  # type: ignore[attr-defined]
+                                                                heartbeat=heartbeat)),
+                              emulator.address)
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()
+    finally:
+        emulator.kill()
+    assert code == 0, output
+    assert [p.sequence for p in packets] == list(range(600))
+    for p in packets[1:200]:
+        assert p.u_applied == 0.0 and not p.flags & SampleFlag.ACTUATOR_ENABLED
+    enabled = [p for p in packets[201:400] if not p.flags & SampleFlag.COMMAND_MISSED]
+    assert enabled and all(p.u_applied == u_of(p.sequence - 1) for p in enabled)
+    for p in packets[420:]:  # after the switch (and any late tick): zero, no watchdog
+        assert p.u_applied == 0.0
+        assert not p.flags & (SampleFlag.ACTUATOR_ENABLED | SampleFlag.WATCHDOG_TRIPPED)
+    counters = summary['counters']
+    assert counters['watchdog_trips'] == 0
+    assert counters['keepalives'] >= 150
+
+
+def test_bad_arguments_exit_2(tmp_path: Path) -> None:
+    import subprocess
+
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('plant_sim: {ros__parameters: {sample_rate_hz: -1.0}}\n')
+    for args in ([str(bad)], [str(rig.SCENARIO), '--watchdog', '0'],
+                 [str(rig.SCENARIO), '--port', '70000']):
+        result = subprocess.run([str(rig.EMULATOR), *args], capture_output=True, text=True,
+                                timeout=60)
+        assert result.returncode == 2, result
+        assert 'error' in result.stderr
