@@ -1,0 +1,441 @@
+"""``hardware_bridge``: the plant side of the node graph for a real (or emulated) rig.
+
+It stands where ``plant_sim`` stands: it publishes ``displacements``
+(dr_interfaces/DisplacementSample, REALTIME_QOS) and subscribes to ``actuation``
+(dr_interfaces/ActuationCommand, SAMPLE_QOS), but the samples come from a real-time
+target over UDP (:mod:`dr_plant_sim.protocol`) and each command goes back to it.
+
+* Every valid SamplePacket newer than the last one is published at once; its header
+  stamp is the target's timestamp (time since the target started, like the sample
+  stamps of ``plant_sim``). Malformed, duplicate and out-of-order packets are counted and
+  dropped; gaps in the sequence are counted as lost.
+* Every ActuationCommand is forwarded as a CommandPacket (ENABLE = ``enabled``; a
+  non-finite ``u`` is replaced by 0 with ENABLE clear and counted).
+* No command for ``command_timeout``: the bridge sends keep-alives (u = 0, ENABLE clear,
+  BRIDGE_TIMEOUT) every ``keepalive_period``, so the target outputs zero at once rather
+  than at its own watchdog.
+* No sample for ``sample_timeout``: the link is reported lost (log and diagnostics).
+* Once a ``diagnostics_period``: a diagnostic_msgs/DiagnosticArray on ``diagnostics``
+  with the counters and the sample-in to command-out latency of the bridge.
+
+The socket is read by a reader thread that publishes directly (``io_mode: thread``, the
+default: fastest, see bench/bench_rig_latency.py; rclpy publishers may be used from any
+thread), by a reader thread that wakes the executor through a guard condition
+(``guard``; the EventsExecutor refuses guard conditions, so ``main`` runs that mode on
+the SingleThreadedExecutor), or by an executor timer draining the non-blocking socket
+every ``poll_period`` (``timer``). The messages are the raw CDR bytes of
+:mod:`dr_controller.wire`, as between the other nodes.
+
+With ``expected_subscribers`` > 0 the bridge sends nothing to the target until the graph
+is there, so a target started with ``dr-rig-emulator --wait-for-bridge`` begins its run
+only when the controller (and whoever else listens) can answer from the first sample.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from typing import Any
+
+import annotated_types
+from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
+    DiagnosticArray,
+    DiagnosticStatus,
+    KeyValue,
+)
+from dr_controller.node_runtime import request_exit, run
+from dr_controller.parameters import ParameterError, validate
+from dr_controller.topics import ACTUATION, DISPLACEMENTS, REALTIME_QOS, SAMPLE_QOS
+from dr_controller.wire import WireError, decode_actuation, encode_displacement
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from dr_interfaces.msg import ActuationCommand, DisplacementSample
+
+from .protocol import MAX_DATAGRAM, CommandFlag, CommandPacket, SamplePacket, encode_command
+from .rig_link import (
+    PARAMETER_DESCRIPTIONS,
+    READ_ONLY,
+    HardwareBridgeConfig,
+    SampleTracker,
+    quantiles_us,
+)
+
+DIAGNOSTICS = 'diagnostics'
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+def _descriptor(name: str, default: object) -> ParameterDescriptor:
+    kind = _TYPES[type(default)]
+    descriptor = ParameterDescriptor(name=name, type=kind, read_only=name in READ_ONLY,
+                                     description=PARAMETER_DESCRIPTIONS[name])
+    low, high = -math.inf, math.inf
+    for item in HardwareBridgeConfig.model_fields[name].metadata:
+        if isinstance(item, (annotated_types.Gt, annotated_types.Ge)):
+            low = float(getattr(item, 'gt', getattr(item, 'ge', low)))
+        if isinstance(item, (annotated_types.Lt, annotated_types.Le)):
+            high = float(getattr(item, 'lt', getattr(item, 'le', high)))
+    if kind == ParameterType.PARAMETER_DOUBLE and math.isfinite(low):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=low, to_value=high if math.isfinite(high) else 1.0e300, step=0.0)]
+    elif kind == ParameterType.PARAMETER_INTEGER and math.isfinite(low):
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(low), to_value=int(high) if math.isfinite(high) else 2**63 - 1,
+            step=1)]
+    return descriptor
+
+
+class HardwareBridge(Node):
+    """The bridge between the ROS graph and a target speaking the rig protocol."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('hardware_bridge', **kwargs)
+        defaults = HardwareBridgeConfig().model_dump()
+        for name, default in defaults.items():
+            self.declare_parameter(name, default, _descriptor(name, default))
+        values = {name: self.get_parameter(name).value for name in defaults}
+        self.config = validate(HardwareBridgeConfig, values, f'{self.get_name()}.')
+        self.add_on_set_parameters_callback(self._on_set)
+        config = self.config
+        self.tracker = SampleTracker(round(1.0e9 * config.sample_period))
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((config.listen_address, config.listen_port))
+        except OSError as err:
+            self._sock.close()
+            msg = (f'{self.get_name()}: cannot bind {config.listen_address}:'
+                   f'{config.listen_port} ({err.strerror})')
+            raise ParameterError(msg) from err
+        self.listen_port = int(self._sock.getsockname()[1])
+        self._target: tuple[str, int] | None = (
+            (config.target_address, config.target_port) if config.target_port else None)
+        self._heartbeat = 0
+        self._send_lock = threading.Lock()
+        now = time.perf_counter_ns()
+        self._last_command_ns = now
+        self._last_sample_ns: int | None = None
+        self._last_keepalive_ns = 0
+        self.keepalives = 0  #: keep-alive packets sent
+        self.command_timeouts = 0  #: times commands stopped for command_timeout
+        self.invalid_commands = 0  #: ActuationCommands with a non-finite u
+        self.send_errors = 0
+        self.sample_timeouts = 0  #: times samples stopped for sample_timeout
+        self._commands_stopped = True  # nothing received yet: keep-alives from the start
+        self._samples_lost = False
+        self._done_at: int | None = None
+        self._start_ns = now
+
+        self._publisher = self.create_publisher(DisplacementSample, DISPLACEMENTS,
+                                                REALTIME_QOS)
+        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self._subscription = self.create_subscription(
+            ActuationCommand, ACTUATION, self._on_command, SAMPLE_QOS, raw=True)
+        self._graph_ready = config.expected_subscribers == 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._queue: deque[SamplePacket] = deque()
+        self._guard: Any = None
+        mode = config.io_mode
+        if mode == 'timer':
+            self._sock.setblocking(False)
+            self.create_timer(config.poll_period, self._drain_socket)
+        else:
+            self._sock.settimeout(0.05)
+            if mode == 'guard':
+                self._guard = self.create_guard_condition(self._drain_queue)
+            self._thread = threading.Thread(target=self._reader, name='rig-reader',
+                                            daemon=True)
+            self._thread.start()
+        self.create_timer(min(config.keepalive_period, 0.02), self._housekeeping)
+        self.create_timer(config.diagnostics_period, self._publish_diagnostics)
+        target = (f'{config.target_address}:{config.target_port}' if config.target_port
+                  else 'the sender of the samples')
+        self.get_logger().info(
+            f'rig link: samples on {config.listen_address}:{self.listen_port}, commands to '
+            f'{target}; io_mode {mode}; command_timeout {config.command_timeout} s, '
+            f'sample_timeout {config.sample_timeout} s')
+
+    # -- parameters -----------------------------------------------------------------
+
+    def _on_set(self, parameters: Sequence[Parameter]) -> SetParametersResult:
+        values = self.config.model_dump()
+        for parameter in parameters:
+            if parameter.name in values:
+                values[parameter.name] = parameter.value
+        try:
+            updated = validate(HardwareBridgeConfig, values, f'{self.get_name()}.')
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self.config = updated  # only dynamic fields can differ (the rest are read-only)
+        self.tracker.period_ns = round(1.0e9 * updated.sample_period)
+        if updated.target_port:
+            self._target = (updated.target_address, updated.target_port)
+        return SetParametersResult(successful=True)
+
+    # -- samples: target -> ROS -------------------------------------------------------
+
+    def _receive(self, data: bytes, address: tuple[str, int], now: int) -> SamplePacket | None:
+        packet = self.tracker.accept(data, now)
+        if packet is not None:
+            self._last_sample_ns = now
+            if self.config.target_port == 0:
+                self._target = address
+        return packet
+
+    def _publish(self, packet: SamplePacket) -> None:
+        stamp = packet.timestamp_ns
+        self._publisher.publish(encode_displacement(
+            stamp // 1_000_000_000, stamp % 1_000_000_000, packet.sequence, packet.x_p,
+            packet.x_a, packet.excitation))
+
+    def _reader(self) -> None:
+        """Reader thread (io_mode thread / guard)."""
+        sock = self._sock
+        guard = self._guard
+        queue = self._queue
+        while not self._stop.is_set():
+            try:
+                data, address = sock.recvfrom(MAX_DATAGRAM)
+            except (TimeoutError, InterruptedError):
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                continue
+            packet = self._receive(data, address, time.perf_counter_ns())
+            if packet is None:
+                continue
+            if guard is None:
+                try:
+                    self._publish(packet)
+                except Exception:  # noqa: BLE001 -- the context is shutting down
+                    if self._stop.is_set() or not self.context.ok():
+                        return
+                    raise
+            else:
+                queue.append(packet)
+                guard.trigger()
+
+    def _drain_queue(self) -> None:
+        """Guard-condition callback (io_mode guard)."""
+        queue = self._queue
+        while queue:
+            self._publish(queue.popleft())
+
+    def _drain_socket(self) -> None:
+        """Timer callback (io_mode timer)."""
+        sock = self._sock
+        while True:
+            try:
+                data, address = sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+            packet = self._receive(data, address, time.perf_counter_ns())
+            if packet is not None:
+                self._publish(packet)
+
+    # -- commands: ROS -> target ------------------------------------------------------
+
+    def _send(self, packet: CommandPacket) -> bool:
+        target = self._target
+        if target is None:
+            return False
+        with self._send_lock:
+            self._heartbeat = (self._heartbeat + 1) & 0xFFFFFFFF
+            data = encode_command(packet._replace(heartbeat=self._heartbeat))
+        try:
+            self._sock.sendto(data, target)
+        except OSError:
+            self.send_errors += 1
+            return False
+        return True
+
+    def _on_command(self, data: bytes) -> None:
+        try:
+            msg = decode_actuation(data)
+        except WireError:
+            self.invalid_commands += 1
+            return
+        u = msg.u
+        flags = CommandFlag.ENABLE if msg.enabled else CommandFlag.NONE
+        if not math.isfinite(u):
+            self.invalid_commands += 1
+            u, flags = 0.0, CommandFlag.NONE
+        if self._send(CommandPacket(msg.sample, u, 0, flags)):
+            now = time.perf_counter_ns()
+            self.tracker.answered(msg.sample, now)
+        else:
+            now = time.perf_counter_ns()
+        self._last_command_ns = now
+        if self._commands_stopped:
+            self._commands_stopped = False
+            if self.command_timeouts:
+                self.get_logger().info('commands resumed')
+        if self.tracker.finished and msg.sample >= self.tracker.newest and self._done_at is None:
+            self._done_at = now
+
+    @property
+    def graph_ready(self) -> bool:
+        """Whether the controller side is there (see ``expected_subscribers``)."""
+        if not self._graph_ready:
+            self._graph_ready = (
+                self._publisher.get_subscription_count() >= self.config.expected_subscribers
+                and self._subscription.get_publisher_count() >= 1)
+            if self._graph_ready:
+                self.get_logger().info('subscribers and controller present: link open')
+        return self._graph_ready
+
+    def _housekeeping(self) -> None:
+        """Command and sample timeouts, keep-alives, the end of the run."""
+        now = time.perf_counter_ns()
+        config = self.config
+        if not self.graph_ready:
+            self._last_command_ns = now
+            return
+        if now - self._last_command_ns > config.command_timeout * 1e9:
+            if not self._commands_stopped:
+                self._commands_stopped = True
+                self.command_timeouts += 1
+                self.get_logger().warning(
+                    f'no ActuationCommand for {config.command_timeout} s: telling the target '
+                    'to output zero')
+        if self._commands_stopped and now - self._last_keepalive_ns >= (
+                config.keepalive_period * 1e9 - 1e6):
+            newest = max(self.tracker.newest, 0)
+            if self._send(CommandPacket(newest, 0.0, 0, CommandFlag.BRIDGE_TIMEOUT)):
+                self.keepalives += 1
+            self._last_keepalive_ns = now
+        last = self._last_sample_ns
+        # Before the first sample the link is 'waiting', not lost.
+        silent = 0.0 if last is None else (now - last) * 1e-9
+        if not self.tracker.finished and silent > config.sample_timeout:
+            if not self._samples_lost:
+                self._samples_lost = True
+                self.sample_timeouts += 1
+                self.get_logger().error(
+                    f'no sample from the target for {config.sample_timeout} s: link lost')
+        elif self._samples_lost and silent <= config.sample_timeout:
+            self._samples_lost = False
+            self.get_logger().info('samples resumed')
+        if config.exit_when_done and self.tracker.finished:
+            # Done when the last sample is answered, or 0.5 s after it at the latest.
+            if self._done_at is None and self._last_sample_ns is not None and (
+                    now - self._last_sample_ns > 5e8):
+                self._done_at = now
+            if self._done_at is not None:
+                self._publish_diagnostics()
+                request_exit(self, 0, 'hardware_bridge: the target finished its run')
+
+    # -- diagnostics -------------------------------------------------------------------
+
+    @property
+    def link_state(self) -> str:
+        """ok, waiting (no sample yet), lost (samples stopped) or finished."""
+        if self.tracker.finished:
+            return 'finished'
+        if self._samples_lost:
+            return 'lost'
+        if self._last_sample_ns is None:
+            return 'waiting'
+        return 'ok'
+
+    def counters(self) -> dict[str, int | float | str]:
+        """Everything the diagnostics report, by name."""
+        t = self.tracker
+        values: dict[str, int | float | str] = {
+            'link': self.link_state,
+            'samples_received': t.received, 'samples_published': t.published,
+            'samples_lost': t.lost, 'samples_late': t.late,
+            'samples_out_of_order': t.out_of_order, 'samples_duplicate': t.duplicate,
+            'malformed': sum(t.malformed.values()),
+            'newest_sample': t.newest,
+            'commands_sent': t.commands_sent, 'commands_stale': t.commands_stale,
+            'commands_invalid': self.invalid_commands,
+            'command_timeouts': self.command_timeouts, 'keepalives_sent': self.keepalives,
+            'sample_timeouts': self.sample_timeouts, 'send_errors': self.send_errors,
+            'target_watchdog_samples': t.target_watchdog,
+            'target_missed_samples': t.target_missed,
+            'subscribers': self._publisher.get_subscription_count(),
+            'command_publishers': self._subscription.get_publisher_count(),
+        }
+        for reason, count in sorted(t.malformed.items()):
+            values[f'malformed_{reason}'] = count
+        return values
+
+    def _publish_diagnostics(self) -> None:
+        values = self.counters()
+        p50, p99, worst = quantiles_us(self.tracker.take_latencies())
+        values.update(latency_p50_us=p50, latency_p99_us=p99, latency_max_us=worst)
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: rig link'
+        status.hardware_id = f'{self.config.target_address}:{self.config.target_port}'
+        state = values['link']
+        if not self._graph_ready:
+            status.level = DiagnosticStatus.WARN
+            status.message = (f'waiting for {self.config.expected_subscribers} subscribers '
+                              'and the controller')
+        elif state == 'lost':
+            status.level = DiagnosticStatus.ERROR
+            status.message = f'no sample for more than {self.config.sample_timeout} s'
+        elif state == 'waiting':
+            status.level = DiagnosticStatus.WARN
+            status.message = 'waiting for the first sample'
+        elif self._commands_stopped:
+            status.level = DiagnosticStatus.WARN
+            status.message = 'no commands: the target is told to output zero'
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = 'target finished its run' if state == 'finished' else 'running'
+        status.values = [KeyValue(key=k, value=f'{v:.1f}' if isinstance(v, float) else str(v))
+                         for k, v in values.items()]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [status]
+        self._diagnostics.publish(array)
+
+    # -- life cycle ----------------------------------------------------------------------
+
+    def destroy_node(self) -> None:
+        """Stop the reader thread and close the socket, then destroy the node."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        self._sock.close()
+        super().destroy_node()
+
+
+def _frozen_bridge() -> HardwareBridge:
+    node = HardwareBridge()
+    # A full collection of everything imported takes 15-25 ms here: keep it out of the
+    # loop (collections then only scan the objects made while running).
+    gc.collect()
+    gc.freeze()
+    return node
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``hardware_bridge``.
+
+    The EventsExecutor, except with ``io_mode:=guard`` on the command line: rclpy's
+    EventsExecutor refuses guard conditions, so that mode runs on the
+    SingleThreadedExecutor.
+    """
+    argv = sys.argv if args is None else args
+    guard = any(item.replace(' ', '').endswith('io_mode:=guard') for item in argv)
+    return run(_frozen_bridge, args, executor='single' if guard else 'events')

@@ -1,0 +1,193 @@
+"""Bookkeeping of the bridge side of the rig link (no ROS): settings and counters.
+
+:class:`HardwareBridgeConfig` holds the ``hardware_bridge`` node's parameters (names,
+defaults, ranges and units: the node declares them from here). :class:`SampleTracker`
+sorts every received datagram into published / lost / late / out-of-order / malformed
+and measures how long the bridge takes from a sample to the command that answers it.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from .protocol import ProtocolError, SampleFlag, SamplePacket, decode_sample
+
+Port = Annotated[int, Field(ge=0, le=65535)]
+Seconds = Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)]
+
+#: Receive times of this many recent samples are kept to match commands to them.
+_RING = 1 << 14
+
+
+class HardwareBridgeConfig(BaseModel):
+    """Parameters of the ``hardware_bridge`` node (SI units; wall-clock seconds)."""
+
+    model_config = ConfigDict(frozen=True, extra='forbid')
+
+    #: IPv4 address of the target (commands go there).
+    target_address: str = '127.0.0.1'
+    #: UDP port of the target's command socket; 0: answer to where the samples come from.
+    target_port: Port = 47001
+    #: IPv4 address the bridge receives samples on.
+    listen_address: str = '127.0.0.1'
+    #: UDP port the bridge receives samples on (0: any free port, see the log).
+    listen_port: Port = 47000
+    #: No ActuationCommand for this long [s]: keep-alives with u = 0, enable clear.
+    command_timeout: Seconds = 0.05
+    #: Keep-alive period while commands are missing [s].
+    keepalive_period: Seconds = 0.02
+    #: No SamplePacket for this long [s]: the link is reported lost (diagnostics ERROR).
+    sample_timeout: Seconds = 0.5
+    #: f_s [Hz]: a sample more than one period later than the fastest transit is late.
+    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    #: How the socket is read: a reader thread that publishes (thread), a reader thread
+    #: that wakes the executor through a guard condition (guard), or an executor timer
+    #: draining the non-blocking socket every poll_period (timer).
+    io_mode: Literal['thread', 'guard', 'timer'] = 'thread'
+    #: Timer period of io_mode timer [s].
+    poll_period: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.0002
+    #: Period of the diagnostics on ``diagnostics`` [s].
+    diagnostics_period: Seconds = 1.0
+    #: Send nothing to the target (no keep-alive, so a target waiting for the bridge
+    #: does not start) until ``displacements`` has this many matched subscriptions and
+    #: ``actuation`` a matched publisher; 0: do not wait.
+    expected_subscribers: Annotated[int, Field(ge=0, le=100)] = 0
+    #: Exit (code 0) once the target's last sample (flag LAST) has been answered.
+    exit_when_done: bool = False
+
+    @field_validator('target_address', 'listen_address')
+    @classmethod
+    def _ipv4(cls, value: str) -> str:
+        try:
+            ipaddress.IPv4Address(value)
+        except ValueError as err:
+            msg = f'must be an IPv4 address such as 127.0.0.1 (got {value!r})'
+            raise ValueError(msg) from err
+        return value
+
+    @property
+    def sample_period(self) -> float:
+        """T = 1 / sample_rate_hz [s]."""
+        return 1.0 / self.sample_rate_hz
+
+
+#: Units and one-line descriptions of the parameters, for the node's descriptors.
+PARAMETER_DESCRIPTIONS = {
+    'target_address': 'IPv4 address of the target; command packets go there',
+    'target_port': 'UDP port of the target for command packets; 0 = reply to the sender '
+                   'of the samples',
+    'listen_address': 'IPv4 address the sample packets are received on',
+    'listen_port': 'UDP port the sample packets are received on; 0 = any free port',
+    'command_timeout': '[s] without an ActuationCommand: send u = 0 keep-alives with '
+                       'enable clear',
+    'keepalive_period': '[s] between keep-alives while commands are missing',
+    'sample_timeout': '[s] without a sample packet: report the link lost',
+    'sample_rate_hz': '[Hz] sample rate of the target (late-sample threshold = 1/rate)',
+    'io_mode': 'thread | guard | timer: how the socket is read (see README)',
+    'poll_period': '[s] timer period of io_mode timer',
+    'diagnostics_period': '[s] between DiagnosticArray messages on diagnostics',
+    'expected_subscribers': 'send nothing to the target until displacements has this many '
+                            'subscribers and actuation a publisher (0 = do not wait)',
+    'exit_when_done': 'exit once the last sample of the target is answered',
+}
+#: Parameters that cannot change while the node runs (sockets and threads use them).
+READ_ONLY = ('target_address', 'listen_address', 'listen_port', 'io_mode', 'poll_period',
+             'diagnostics_period', 'expected_subscribers')
+
+
+def quantiles_us(values_ns: list[int]) -> tuple[float, float, float]:
+    """p50, p99 and max of nanosecond values, in microseconds (NaN if empty)."""
+    if not values_ns:
+        return math.nan, math.nan, math.nan
+    ordered = sorted(values_ns)
+    n = len(ordered)
+    return (ordered[(n - 1) // 2] * 1e-3, ordered[min(n - 1, math.ceil(0.99 * n) - 1)] * 1e-3,
+            ordered[-1] * 1e-3)
+
+
+class SampleTracker:
+    """Sorts the datagrams of the target and times the answers to them.
+
+    Parameters
+    ----------
+    sample_period_ns : int
+        T [ns]; a sample whose transit (local receive time minus target timestamp) is
+        more than T above the smallest transit seen is counted late. The target's clock
+        and ours are assumed to run at the same rate (drift shows up as lateness).
+    """
+
+    def __init__(self, sample_period_ns: int) -> None:
+        self.period_ns = int(sample_period_ns)
+        self.received = 0  #: valid sample packets
+        self.published = 0  #: valid, in order: handed on
+        self.lost = 0  #: sequence numbers skipped (never arrived before a newer one)
+        self.out_of_order = 0  #: older than the newest one (dropped)
+        self.duplicate = 0  #: the newest one again (dropped)
+        self.late = 0  #: in order but delayed by more than one period
+        self.malformed: dict[str, int] = {}  #: by protocol.Reason value
+        self.target_watchdog = 0  #: samples flagged WATCHDOG_TRIPPED by the target
+        self.target_missed = 0  #: samples flagged COMMAND_MISSED by the target
+        self.commands_sent = 0  #: answers forwarded
+        self.commands_stale = 0  #: answers to a sample older than the newest one
+        self.newest = -1  #: newest sequence accepted
+        self.last_answered = -1  #: sequence of the newest command forwarded
+        self.last_flags = SampleFlag.NONE
+        self.finished = False  #: the target sent its LAST sample
+        self._min_transit: int | None = None
+        self._rx_ns = [0] * _RING
+        self._latencies: list[int] = []
+
+    def accept(self, data: bytes, now_ns: int) -> SamplePacket | None:
+        """Decode and classify one datagram; return the packet if it is to be published."""
+        try:
+            packet = decode_sample(data)
+        except ProtocolError as err:
+            key = err.reason.value
+            self.malformed[key] = self.malformed.get(key, 0) + 1
+            return None
+        self.received += 1
+        seq = packet.sequence
+        newest = self.newest
+        if seq <= newest:
+            if seq == newest:
+                self.duplicate += 1
+            else:
+                self.out_of_order += 1
+            return None
+        if newest >= 0:  # (joining a running target: the samples before are not losses)
+            self.lost += seq - newest - 1
+        self.newest = seq
+        transit = now_ns - packet.timestamp_ns
+        if self._min_transit is None or transit < self._min_transit:
+            self._min_transit = transit
+        elif transit - self._min_transit > self.period_ns:
+            self.late += 1
+        flags = packet.flags
+        if flags & SampleFlag.WATCHDOG_TRIPPED:
+            self.target_watchdog += 1
+        if flags & SampleFlag.COMMAND_MISSED:
+            self.target_missed += 1
+        if flags & SampleFlag.LAST:
+            self.finished = True
+        self.last_flags = flags
+        self._rx_ns[seq % _RING] = now_ns
+        self.published += 1
+        return packet
+
+    def answered(self, sequence: int, now_ns: int) -> None:
+        """Note that the command answering ``sequence`` was sent at ``now_ns``."""
+        self.commands_sent += 1
+        self.last_answered = max(self.last_answered, sequence)
+        if sequence < self.newest:
+            self.commands_stale += 1
+        if self.newest - _RING < sequence <= self.newest:
+            self._latencies.append(now_ns - self._rx_ns[sequence % _RING])
+
+    def take_latencies(self) -> list[int]:
+        """Sample-in to command-out times [ns] since the last call (and forget them)."""
+        values, self._latencies = self._latencies, []
+        return values
