@@ -7,6 +7,7 @@ package_name = 'dr_plant_sim'
 # The package's executables: the one list of them (test/test_workspace_colcon.py reads it).
 CONSOLE_SCRIPTS = [
     'plant_sim = dr_plant_sim.plant_sim_node:main',
+    'bag_player = dr_plant_sim.bag_player_node:main',
     'hardware_bridge = dr_plant_sim.hardware_bridge_node:main',
     'dr-rig-emulator = dr_plant_sim.rig_emulator:main',
 ]
