@@ -798,7 +798,7 @@ def read_run(path: str | Path, *, scenario_path: str | Path | None = None,
     if (bag / PROVENANCE_FILE).is_file():
         provenance = yaml.safe_load((bag / PROVENANCE_FILE).read_text(encoding='utf-8')) or {}
     return BagRun(
-        path=bag, sample_rate_hz=fs, sample=sample, time=stamps.astype(np.float64) * 1e-9,
+        path=bag, sample_rate_hz=fs, sample=sample, time=stamps.astype(np.float64) / 1e9,
         x_p=np.array([r[2] for r in rows], dtype=float),
         x_a=np.array([r[3] for r in rows], dtype=float),
         excitation=np.array([r[4] for r in rows], dtype=float),

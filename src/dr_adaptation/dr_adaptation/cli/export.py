@@ -97,7 +97,7 @@ def export(bag: str | Path, out: Path, fmt: str = 'csv') -> dict[str, tuple[Path
                 row: dict[str, Any] = {}
                 if 'sample' in fields:
                     row['sample'] = fields.pop('sample')
-                row['time'] = timestamp * 1e-9
+                row['time'] = timestamp / 1e9
                 row['timestamp_ns'] = timestamp
                 row.update(fields)
                 rows.append(row)
