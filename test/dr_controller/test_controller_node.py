@@ -25,6 +25,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from dr_controller.controller_node import ControllerNode  # noqa: E402
+from dr_controller.delay_law import DelayBufferError  # noqa: E402
 from dr_controller.topics import (  # noqa: E402
     ACTUATION,
     ADAPTATION_STATUS,
@@ -419,3 +420,26 @@ def test_lockstep_watchdog_does_not_skip_commands_held_at_the_horizon(harness) -
     counts = {k: len(table.get(k, [])) for k in range(52)}
     assert [k for k, count in counts.items() if count != 1] == []
     assert_commands(h.commands, range(52), 100.0, 0.0102, x_a_known)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    'controller_node.py _send_ready_commands: held at the horizon in lockstep while samples '
+    'keep coming (a realtime plant, another graph in the domain), the buffer moves past the '
+    'held command; law.command raises DelayBufferError inside the status/timer callback and '
+    'the node dies (seen in a process: FATAL "Exception in \'timers\' callback")'))
+def test_lockstep_samples_past_the_buffer_while_held_do_not_crash_the_node(harness) -> None:
+    h = harness(gain=100.0, delay=0.0102, max_delay=0.05, lockstep=True,
+                watchdog_timeout=30.0, supervisor_timeout=60.0)  # buffer: 52 samples
+    h.publish_status(next_event_sample=10)
+    h.feed(range(200), x_a_known)  # a source that does not wait for the commands
+    assert h.spin_until(lambda: len(h.commands) >= 11)
+    try:
+        h.publish_status(next_event_sample=-1, sample=10)
+        h.spin_until(lambda: len(h.commands) > 11, timeout=1.0)
+        h.feed(range(200, 210), x_a_known)
+        h.spin_until(lambda: h.commands[-1].sample >= 209, timeout=1.0)
+    except DelayBufferError as err:
+        msg = f'a callback of the node raised {err!r}'
+        raise AssertionError(msg) from err
+    # The commands it can still compute go on (those it cannot are skipped, not faked).
+    assert h.commands[-1].sample >= 209
