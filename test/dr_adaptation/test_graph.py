@@ -10,6 +10,7 @@ runner's (what ``dr-simulate`` writes) number by number.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,12 +18,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-pytest.importorskip('rclpy')
+rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.experiment import run_experiment  # noqa: E402
 from dr_adaptation.runner import RunRecord, run_scenario  # noqa: E402
 from dr_adaptation.scenario import Scenario, load_scenario  # noqa: E402
 from dr_adaptation.summary import experiment_summary  # noqa: E402
+from rclpy.context import Context  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.ros]
 
@@ -66,6 +68,31 @@ def mismatches(got: Any, expected: Any, where: str = 'summary') -> Iterator[str]
         yield f'{where}: {got!r} != {expected!r}'
 
 
+def free_domain(base: int, index: int) -> int:
+    """Return a ROS domain (1..101) near no other session's nodes, for one graph.
+
+    Other sessions on the machine pick domains in 1..101 too; a node that listens for
+    half a second sees a running graph on localhost (its participants answer in ms).
+    """
+    for attempt in range(20):
+        domain = 1 + (base - 1 + 53 * (index + 1) + 7 * attempt) % 101
+        context = Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node = rclpy.create_node('graph_test_probe', context=context)
+            deadline = time.monotonic() + 0.5
+            while time.monotonic() < deadline and node.get_node_names() == [node.get_name()]:
+                time.sleep(0.05)
+            alone = node.get_node_names() == [node.get_name()]
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        if alone:
+            return domain
+    msg = 'no free ROS domain found in 20 tries'
+    raise RuntimeError(msg)
+
+
 @pytest.fixture(scope='module')
 def scenario() -> Scenario:
     return load_scenario(CONFIG / 'paper_sim.yaml', OVERRIDES)
@@ -90,8 +117,9 @@ def test_the_offline_reference_is_what_it_should_be(offline) -> None:
 def test_graph_converges_and_its_summary_equals_dr_simulate(
         scenario, offline, in_process, tmp_path, isolated_ros_environment) -> None:
     record, expected = offline
+    domain = free_domain(int(isolated_ros_environment['ROS_DOMAIN_ID']), int(in_process))
     result = run_experiment(scenario, tmp_path, in_process=in_process, timeout=120.0,
-                            domain_id=int(isolated_ros_environment['ROS_DOMAIN_ID']))
+                            domain_id=domain)
     got = result.record
     summary = experiment_summary(scenario.plant, scenario.supervisor, got.x_p, got.decisions)
 
