@@ -87,10 +87,13 @@ adaptation_supervisor:
     thresholds:
       settle_fraction: 0.02   # eps of T_s = ln(eps)/sigma (29)
       # rig: (30) compares two cycles of x_p, so noise alone gives a mismatch of about
-      # sqrt(2) noise_std / RMS(x_p) (0.17 at RMS 8e-6 m, 0.7 at 2e-6 m): with 0.05 the
-      # run never passes (30) after step 1 and never reaches (32). 1.0 passes while
-      # RMS(x_p) > 1.4 noise_std and still rejects a response that changes between cycles.
-      steady_state: 1.0       # (30)
+      # sqrt(2) noise_std / RMS(x_p) (0.17 at RMS 8e-6 m, 0.6 at 2.1e-6 m): with 0.05
+      # the run never passes (30) after step 1 and never reaches (32). 0.8 is the
+      # smallest round value that reaches (32) offline for seeds 1-8 (0.5 does not). It
+      # is weak against real transients at large amplitude: a correction may be taken
+      # on a disturbed window (seen once in real time after a 100 ms stall of the
+      # machine). A noise-aware (30), or (32) before (30), would not need this.
+      steady_state: 0.8       # (30)
       upper: 1.0              # (31) RMS(x_p)/RMS(x_a) (about 1e-3 here once the DR is on)
       # rig: the x_p windows read 1.0e-6 m RMS of noise (and quantisation) alone and
       # 2.1e-6 m after step 2; below 3e-6 m a step would mostly fit noise, so hold.
