@@ -25,7 +25,7 @@ from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
-from dr_controller.node_runtime import run
+from dr_controller.node_runtime import run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS
 from dr_controller.wire import decode_displacement
@@ -79,7 +79,7 @@ class SupervisorNode(Node):
         self._start()
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
                                  raw=True)
-        self.create_timer(0.1, self._watch_request)
+        wall_timer(self, 0.1, self._watch_request)
         self.create_service(EvaluatePair, '~/evaluate_pair', self._evaluate_pair)
 
     def _start(self, reason: str = 'supervisor started') -> None:

@@ -32,7 +32,8 @@ from rclpy.parameter import Parameter
 
 from .config import ControllerConfig
 from .delay_law import Command, DelayedFeedbackController, InvalidPairError
-from .node_runtime import run
+from .delay_law import DelayBufferError
+from .node_runtime import run, wall_timer
 from .wire import decode_displacement, encode_actuation
 from .ros_parameters import check_update, declare_model
 from .topics import (
@@ -63,6 +64,7 @@ class ControllerNode(Node):
         self.rejected_samples = 0
         self.restarts = 0
         self.watchdog_trips = 0
+        self.skipped_commands = 0
         self._held_x_a = 0.0
         self._newest: int | None = None
         self._next_command = 0
@@ -80,7 +82,7 @@ class ControllerNode(Node):
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)
         period = min(0.1, config.watchdog_timeout / 4)
-        self.create_timer(period, self._watch)
+        wall_timer(self, period, self._watch)
         self.get_logger().info(
             f'u = g x_a(t - tau) at {config.sample_rate_hz:g} Hz, g = {config.gain:g} N/m, '
             f'tau = {config.delay:g} s, {"lockstep" if config.lockstep else "realtime"}')
@@ -167,7 +169,16 @@ class ControllerNode(Node):
         law, horizon = self.law, self._horizon
         k = self._next_command
         while k <= horizon and law.ready(k):
-            self._send(law.command(k))
+            try:
+                self._send(law.command(k))
+            except DelayBufferError as err:
+                # The source ran past what the buffer keeps while this node held at the
+                # horizon (a plant that does not wait): skip, never fake, the command.
+                self.skipped_commands += 1
+                self._next_command = k + 1
+                self.get_logger().error(
+                    f'command for sample {k} skipped: {err} ({self.skipped_commands} '
+                    'skipped; is the plant really in lockstep?)', throttle_duration_sec=1.0)
             k = self._next_command
         if k > horizon and self._blocked_since is None:
             self._blocked_since = time.monotonic()

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -52,6 +53,15 @@ def watch_exit(nodes: Sequence[Node]) -> Future:
     if request is not None:
         future.set_result(request)
     return future
+
+
+def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa: ANN201
+    """A timer on the steady (wall) clock, whatever ``use_sim_time`` says.
+
+    Watchdogs and timeouts must keep running when simulated time stops: on the node's
+    clock under ``use_sim_time`` they would wait for /clock, which stops with the loop.
+    """
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201

@@ -1,10 +1,14 @@
 """Topic names and QoS profiles of the node graph (one place for every node and tool).
 
-``displacements`` and ``actuation`` carry every sample: reliable with KEEP_ALL history,
-so in lockstep nothing is dropped and a slow reader slows the loop instead of losing
-data. A realtime plant publishes with a bounded KEEP_LAST history instead, so that it
-never blocks. ``adaptation_status`` is latched (transient local): a node that starts
-late still gets the supervisor's last decision.
+``displacements`` and ``actuation`` carry every sample: reliable, with a deep KEEP_LAST
+history (:data:`SAMPLE_DEPTH` samples, 10 s at 1 kHz). In lockstep nothing is dropped
+(the plant waits for the controller, and a reader would have to fall that far behind to
+lose a sample, which the monitor and the recorder count). KEEP_ALL would be the literal
+choice, but a reader that dies without leaving (SIGKILL) stays matched until its DDS
+lease ends and never acknowledges; a KEEP_ALL writer then fills up after ~5,000
+samples and its publish fails, taking the plant or the controller with it. A realtime
+plant uses a shorter history so it never blocks. ``adaptation_status`` is latched
+(transient local): a node that starts late still gets the supervisor's last decisions.
 """
 
 from __future__ import annotations
@@ -21,8 +25,11 @@ ACTUATION = 'actuation'  #: dr_interfaces/ActuationCommand
 ADAPTATION_STATUS = 'adaptation_status'  #: dr_interfaces/AdaptationStatus
 CLOCK = '/clock'  #: rosgraph_msgs/Clock, published by a lockstep plant
 
-#: Every sample, nothing dropped (lockstep publishers, all subscribers).
-SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+#: Samples a per-sample writer or reader keeps (10 s at 1 kHz).
+SAMPLE_DEPTH = 10_000
+
+#: Every sample (lockstep publishers, all subscribers).
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SAMPLE_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 

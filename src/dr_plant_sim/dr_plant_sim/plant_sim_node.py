@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
-from dr_controller.node_runtime import request_exit, run
+from dr_controller.node_runtime import request_exit, run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import (
     ACTUATION,
@@ -79,12 +79,12 @@ class PlantSimNode(Node):
         self._finished_at: float | None = None
         self._reported = False
         if lockstep:
-            self.create_timer(0.05, self._lockstep_watch)
+            wall_timer(self, 0.05, self._lockstep_watch)
         else:
             self._t0 = 0.0
             self._timer = None
-            self.create_timer(0.05, self._realtime_start)
-            self.create_timer(1.0, self._report)
+            wall_timer(self, 0.05, self._realtime_start)
+            wall_timer(self, 1.0, self._report)
         self.get_logger().info(
             f'{config.mode} plant: {self.n_samples} samples at {self.rate:g} Hz, '
             f'{len(config.primary.chain.masses) + 2} DOF, seed {config.seed}')
@@ -182,7 +182,7 @@ class PlantSimNode(Node):
         self._started = True
         self._t0 = time.monotonic()
         self._publish(self.plant.read())
-        self._timer = self.create_timer(1.0 / self.rate, self._realtime_tick)
+        self._timer = wall_timer(self, 1.0 / self.rate, self._realtime_tick)
 
     def _on_command_realtime(self, data: bytes) -> None:
         msg = decode_actuation(data)
