@@ -20,7 +20,7 @@ import yaml
 from dr_adaptation.bag import BagError, BagWriter, read_run, write_run_record
 from dr_adaptation.replay import differing_fields
 from dr_adaptation.runner import run_scenario
-from rosbags.rosbag2 import Reader, Writer
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from dr_adaptation import bag
@@ -131,7 +131,8 @@ def test_metadata_is_rosbag2_version_9(written) -> None:  # noqa: ANN001
     assert samples['type_description_hash'] == bag.type_hash(bag.DISPLACEMENT_TYPE)
     # Version 9: a YAML sequence of profiles with the enum names (not a string).
     (profile,) = samples['offered_qos_profiles']
-    assert profile['history'] == 'keep_all' and profile['reliability'] == 'reliable'
+    assert profile['history'] == 'keep_last' and profile['depth'] == 10_000
+    assert profile['reliability'] == 'reliable' and profile['durability'] == 'volatile'
     assert by_name['/adaptation_status']['offered_qos_profiles'][0]['durability'] == \
         'transient_local'
     assert by_name['/clock']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
@@ -214,7 +215,7 @@ def test_without_merge_the_closed_bag_is_multi_file(tmp_path: Path) -> None:
 def test_rosbags_cannot_read_a_truncated_mcap(tmp_path: Path) -> None:
     # Why the writer closes split files: rosbags needs the MCAP footer (and summary).
     store = get_typestore(Stores.ROS2_JAZZY)
-    with Writer(tmp_path / 'w', version=9, storage_plugin=bag.StoragePlugin.MCAP) as writer:
+    with Writer(tmp_path / 'w', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         connection = writer.add_connection('/clock', bag.CLOCK_TYPE, typestore=store)
         for k in range(1000):
             clock = store.types[bag.CLOCK_TYPE](
@@ -276,7 +277,7 @@ def test_bag_without_the_needed_topics(tmp_path: Path) -> None:
 
 def test_bag_of_another_message_type(tmp_path: Path) -> None:
     store = get_typestore(Stores.ROS2_JAZZY)
-    with Writer(tmp_path / 'b', version=9, storage_plugin=bag.StoragePlugin.MCAP) as writer:
+    with Writer(tmp_path / 'b', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         connection = writer.add_connection('/displacements', 'std_msgs/msg/String',
                                            typestore=store)
         msg = store.types['std_msgs/msg/String'](data='hello')

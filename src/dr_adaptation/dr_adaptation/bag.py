@@ -6,14 +6,19 @@ Writing
     one is opened, with ``metadata.yaml`` rewritten (atomically) after every split. A
     process killed while recording therefore leaves a readable bag with every split it
     closed; only the open split is lost. :meth:`BagWriter.split` is called by the
-    recorder every ``flush_period`` of data (and of wall time). On a clean close the
-    splits are merged into one file (``merge=True``), like a bag ``ros2 bag record``
-    writes. Each file stores the message definitions and the RIHS01 type hashes (the
-    ones rclpy reports for our types, see the tests) and the offered QoS profiles of
+    recorder every ``flush_period`` of data (and of wall time). With ``merge=True``
+    every message also goes to one whole-run file, which a clean close puts in place
+    of the splits (one file, like a bag ``ros2 bag record`` writes). The files are
+    written with rosbags' storage writers (MCAP, sqlite3) directly: rosbags' ``Writer``
+    spends ~50 ms in YAML per file, too much for a file every half second.
+
+    Each file stores the message definitions and the RIHS01 type hashes (the ones rclpy
+    reports for our types, see the tests) and the offered QoS profiles of
     :mod:`dr_controller.topics`, so that ``ros2 bag info`` / ``ros2 bag play`` on a Jazzy
     install and rosbags' ``AnyReader`` read the bag without the ``dr_interfaces`` package.
 
-    Bag time of a message (the timestamp it is stored under): its header stamp (sim time
+    Bag time of a message (the timestamp the recorder stores it under, and
+    :func:`write_run_record` too): its header stamp (sim time
     t_k = k / f_s in lockstep) when it has a non-zero one, the ``clock`` field of
     ``/clock``; otherwise (parameter events, the unstamped START status) the newest such
     time the writer has seen, i.e. the receive time expressed in the data's time base.
@@ -53,7 +58,6 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -104,7 +108,8 @@ def _qos(history: QosHistory, depth: int, reliability: QosReliability,
 
 #: The offered QoS of each topic as ``dr_controller.topics`` defines it (the publishers'
 #: profiles; liveliness and durations as rmw reports them for those profiles).
-SAMPLE_QOS = _qos(QosHistory.KEEP_ALL, 0, QosReliability.RELIABLE, QosDurability.VOLATILE)
+SAMPLE_QOS = _qos(QosHistory.KEEP_LAST, 10_000, QosReliability.RELIABLE,
+                  QosDurability.VOLATILE)  # topics.SAMPLE_QOS (depth SAMPLE_DEPTH)
 STATUS_QOS = _qos(QosHistory.KEEP_LAST, 100, QosReliability.RELIABLE,
                   QosDurability.TRANSIENT_LOCAL)
 CLOCK_QOS = _qos(QosHistory.KEEP_LAST, 1, QosReliability.BEST_EFFORT, QosDurability.VOLATILE)
@@ -239,6 +244,34 @@ def write_provenance(directory: Path, *, scenario_text: str | None, tool: str,
 
 
 # --------------------------------------------------------------------------- writing
+_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml: ~20x faster
+
+
+def _dump_yaml(document: Any) -> str:
+    return str(yaml.dump(document, Dumper=_DUMPER, sort_keys=False, default_flow_style=False))
+
+
+@functools.cache
+def _rosbags_version() -> str:
+    from importlib.metadata import version
+
+    return version('rosbags')
+
+
+def _storage_writers() -> dict[str, Any]:
+    """The storage writers of rosbags (one file each), the rosbags version looked up once.
+
+    ``McapWriter`` looks the rosbags version up (importlib.metadata, ~8 ms) for every
+    file; a recorder that closes a file every half second cannot afford that.
+    """
+    from rosbags.rosbag2 import storage_mcap
+    from rosbags.rosbag2.storage_mcap import McapWriter
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+    storage_mcap.version = lambda _name: _rosbags_version()  # type: ignore[assignment]
+    return {'mcap': McapWriter, 'sqlite3': Sqlite3Writer}
+
+
 @dataclass
 class _FileInfo:
     path: str
@@ -248,19 +281,34 @@ class _FileInfo:
 
 
 @dataclass
-class _Split:
-    writer: Writer
-    work: Path  #: the directory rosbags writes the open split into
-    connections: dict[str, Connection]
+class _File:
+    """One open storage file, in its own work directory until it is closed."""
+
+    storage: Any
+    work: Path
+    name: str  #: the file's name (in ``work`` while open, in the bag dir once closed)
     opened_wall: float
     start: int = 2**63 - 1
     end: int = 0
     count: int = 0
     counts: dict[str, int] = field(default_factory=dict)
 
+    def add(self, topic: str, timestamp: int) -> None:
+        self.start = min(self.start, timestamp)
+        self.end = max(self.end, timestamp)
+        self.count += 1
+        self.counts[topic] += 1
+
+    def info(self) -> _FileInfo:
+        return _FileInfo(self.name, self.start if self.count else 0, self.end, self.count)
+
 
 class BagWriter:
     """A rosbag2 bag (version 9) written as closed split files (see the module docstring).
+
+    With ``merge``, every message also goes to one whole-run file, which :meth:`close`
+    finishes and puts in place of the splits; a crash leaves that file unfinished (and
+    unlisted) beside the closed splits.
 
     Parameters
     ----------
@@ -272,7 +320,7 @@ class BagWriter:
         The topics, in the order of the bag's connections.
     storage : {'mcap', 'sqlite3'}
     merge : bool
-        On :meth:`close`, merge the splits into one file.
+        On :meth:`close`, leave one file instead of the splits.
     custom_data : mapping of str to str
         ``custom_data`` of ``metadata.yaml``.
     min_free_bytes : int
@@ -288,21 +336,27 @@ class BagWriter:
                  storage: str = 'mcap', overwrite: bool = False, merge: bool = True,
                  custom_data: Mapping[str, str] | None = None,
                  min_free_bytes: int = MIN_FREE_BYTES) -> None:
+        from rosbags.interfaces import (
+            ConnectionExtRosbag2,
+            MessageDefinition,
+            MessageDefinitionFormat,
+        )
+
         self.path = Path(path).absolute()
-        try:
-            self.plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
-        except KeyError:
+        plugins = _storage_writers()
+        if storage not in plugins:
             msg = f'storage must be mcap or sqlite3 (got {storage!r})'
-            raise BagError(msg) from None
+            raise BagError(msg)
+        self._plugin = plugins[storage]
         self.storage = storage
         self.suffix = '.mcap' if storage == 'mcap' else '.db3'
         self.topics = {spec.name: spec for spec in topics}
         self.merge = merge
         self.custom_data = dict(custom_data or {})
         self.files: list[_FileInfo] = []
-        self.counts = {name: 0 for name in self.topics}
-        self.newest_time = 0  #: the newest stamped bag time written [ns]
-        self._split: _Split | None = None
+        self.counts = dict.fromkeys(self.topics, 0)
+        self._split: _File | None = None
+        self._whole: _File | None = None
         self._closed = False
         self._prepare(overwrite, min_free_bytes)
         store = typestore()
@@ -310,6 +364,16 @@ class BagWriter:
             spec.msgtype: (store.generate_msgdef(spec.msgtype, ros_version=2)[0],
                            store.hash_rihs01(spec.msgtype))
             for spec in topics}
+        self._connections: dict[str, Connection] = {}
+        self._qos_text: dict[str, str] = {}
+        for index, (name, spec) in enumerate(self.topics.items(), start=1):
+            msgdef, digest = self._definitions[spec.msgtype]
+            self._connections[name] = Connection(
+                id=index, topic=name, msgtype=spec.msgtype,
+                msgdef=MessageDefinition(MessageDefinitionFormat.MSG, msgdef), digest=digest,
+                msgcount=0, ext=ConnectionExtRosbag2('cdr', [spec.qos]), owner=None)
+            # In the storage file the profiles are a YAML string (as rosbag2 writes them).
+            self._qos_text[name] = _dump_yaml(dump_qos_v9([spec.qos])).strip()
         self._write_metadata()
 
     def _prepare(self, overwrite: bool, min_free_bytes: int) -> None:
@@ -338,24 +402,35 @@ class BagWriter:
                    f'{min_free_bytes / 2**20:.1f} MiB to record')
             raise BagError(msg)
 
-    # ------------------------------------------------------------------ splits
-    def _open_split(self) -> _Split:
-        name = f'{self.path.name}_{len(self.files)}'
-        work = self.path / name
-        writer = Writer(work, version=BAG_VERSION, storage_plugin=self.plugin)
+    # ------------------------------------------------------------------ files
+    def _open(self, stem: str) -> _File:
+        from rosbags.rosbag2.enums import CompressionMode
+
+        work = self.path / stem
         try:
-            writer.open()
-            connections = {}
-            for topic, spec in self.topics.items():
-                msgdef, digest = self._definitions[spec.msgtype]
-                connections[topic] = writer.add_connection(
-                    topic, spec.msgtype, msgdef=msgdef, rihs01=digest,
-                    offered_qos_profiles=[spec.qos])
+            work.mkdir()
+            storage = self._plugin(work, CompressionMode.NONE)
+            types: set[str] = set()
+            for name, connection in self._connections.items():
+                if connection.msgtype not in types:
+                    storage.add_msgtype(connection)
+                    types.add(connection.msgtype)
+                storage.add_connection(connection, self._qos_text[name])
         except OSError as err:
             msg = f'{work}: cannot open a bag file ({err.strerror})'
             raise BagError(msg) from err
-        return _Split(writer, work, connections, time.monotonic(),
-                      counts=dict.fromkeys(self.topics, 0))
+        return _File(storage, work, stem + self.suffix, time.monotonic(),
+                     counts=dict.fromkeys(self.topics, 0))
+
+    def _finish(self, file: _File) -> None:
+        """Close a storage file and move it from its work directory into the bag."""
+        try:
+            file.storage.close(BAG_VERSION, _dump_yaml(self._file_metadata(file)).strip())
+            os.replace(file.work / file.name, self.path / file.name)
+            file.work.rmdir()
+        except OSError as err:
+            msg = f'{self.path}: closing {file.name} failed ({err.strerror})'
+            raise BagError(msg) from err
 
     @property
     def pending(self) -> int:
@@ -382,18 +457,21 @@ class BagWriter:
         if self._closed:
             msg = f'{self.path}: the bag is closed'
             raise BagError(msg)
-        split = self._split
-        if split is None:
-            split = self._split = self._open_split()
+        if self._split is None:
+            self._split = self._open(f'{self.path.name}_{len(self.files)}')
+        if self.merge and self._whole is None:
+            self._whole = self._open(self.path.name)
+        connection = self._connections[topic]
         try:
-            split.writer.write(split.connections[topic], timestamp, data)
+            self._split.storage.write(connection, timestamp, data)
+            if self._whole is not None:
+                self._whole.storage.write(connection, timestamp, data)
         except OSError as err:
             msg = f'{self.path}: writing failed ({err.strerror})'
             raise BagError(msg) from err
-        split.start = min(split.start, timestamp)
-        split.end = max(split.end, timestamp)
-        split.count += 1
-        split.counts[topic] += 1
+        self._split.add(topic, timestamp)
+        if self._whole is not None:
+            self._whole.add(topic, timestamp)
 
     def split(self) -> bool:
         """Close the open split (if it has messages) and update ``metadata.yaml``.
@@ -407,73 +485,71 @@ class BagWriter:
         self._close_split(split)
         return True
 
-    def _close_split(self, split: _Split) -> None:
+    def _close_split(self, split: _File) -> None:
         self._split = None
-        name = split.work.name + self.suffix
-        try:
-            split.writer.close()
-            os.replace(split.work / name, self.path / name)
-            (split.work / 'metadata.yaml').unlink(missing_ok=True)
-            split.work.rmdir()
-        except OSError as err:
-            msg = f'{self.path}: closing {name} failed ({err.strerror})'
-            raise BagError(msg) from err
-        self.files.append(_FileInfo(name, split.start if split.count else 0, split.end,
-                                    split.count))
+        self._finish(split)
+        self.files.append(split.info())
         for topic, count in split.counts.items():
             self.counts[topic] += count
         self._write_metadata()
 
     def close(self) -> None:
-        """Close the open split, merge the splits (if ``merge``) and write the metadata."""
+        """Close the open split, put the whole-run file in place (``merge``), write metadata."""
         if self._closed:
             return
         split = self._split
         if split is not None and (split.count or not self.files):
             self._close_split(split)
         elif not self.files:
-            self._close_split(self._open_split())  # an empty bag still has its topics
+            self._close_split(self._open(f'{self.path.name}_0'))  # an empty bag: its topics
         self._closed = True
-        if self.merge and len(self.files) > 1:
-            self._merge()
-
-    def abort(self) -> None:
-        """Stop without closing the open split (what a crash leaves)."""
-        self._split = None
-        self._closed = True
-
-    def _merge(self) -> None:
-        """Rewrite the splits as one file; a crash midway leaves the split bag intact."""
-        from rosbags.rosbag2 import Reader
-
-        name = self.path.name
-        work = self.path / name
-        writer = Writer(work, version=BAG_VERSION, storage_plugin=self.plugin)
-        writer.open()
-        targets = {}
-        for topic, spec in self.topics.items():
-            msgdef, digest = self._definitions[spec.msgtype]
-            targets[topic] = writer.add_connection(topic, spec.msgtype, msgdef=msgdef,
-                                                   rihs01=digest,
-                                                   offered_qos_profiles=[spec.qos])
-        with Reader(self.path) as reader:
-            for connection, timestamp, data in reader.messages():
-                writer.write(targets[connection.topic], timestamp, data)
-        writer.close()
-        merged = name + self.suffix
-        os.replace(work / merged, self.path / merged)
-        (work / 'metadata.yaml').unlink(missing_ok=True)
-        work.rmdir()
-        old = self.files
-        count = sum(f.count for f in old)
-        stamped = [f for f in old if f.count]
-        self.files = [_FileInfo(merged, min((f.start for f in stamped), default=0),
-                                max((f.end for f in stamped), default=0), count)]
+        whole = self._whole
+        if whole is None:
+            return
+        self._whole = None
+        if len(self.files) == 1:  # nothing to merge: drop the copy
+            whole.storage.abort()
+            shutil.rmtree(whole.work, ignore_errors=True)
+            return
+        self._finish(whole)
+        splits, self.files = self.files, [whole.info()]
         self._write_metadata()
-        for info in old:
+        for info in splits:
             (self.path / info.path).unlink(missing_ok=True)
 
+    def abort(self) -> None:
+        """Stop without closing the open files (what a crash leaves)."""
+        self._split = None
+        self._whole = None
+        self._closed = True
+
     # ------------------------------------------------------------------ metadata
+    def _topics_metadata(self, counts: Mapping[str, int]) -> list[dict[str, Any]]:
+        return [{'topic_metadata': {
+                    'name': topic,
+                    'type': spec.msgtype,
+                    'serialization_format': 'cdr',
+                    'offered_qos_profiles': dump_qos_v9([spec.qos]),
+                    'type_description_hash': self._definitions[spec.msgtype][1]},
+                 'message_count': counts[topic]}
+                for topic, spec in self.topics.items()]
+
+    def _file_metadata(self, file: _File) -> dict[str, Any]:
+        """The metadata a storage file embeds about itself (as rosbag2's MCAP plugin)."""
+        info = file.info()
+        return {'version': BAG_VERSION, 'storage_identifier': self.storage,
+                'duration': {'nanoseconds': max(0, info.end - info.start)},
+                'starting_time': {'nanoseconds_since_epoch': info.start},
+                'message_count': info.count,
+                'topics_with_message_count': self._topics_metadata(file.counts),
+                'compression_format': '', 'compression_mode': '',
+                'relative_file_paths': [info.path],
+                'files': [{'path': info.path,
+                           'starting_time': {'nanoseconds_since_epoch': info.start},
+                           'duration': {'nanoseconds': max(0, info.end - info.start)},
+                           'message_count': info.count}],
+                'custom_data': dict(self.custom_data), 'ros_distro': ROS_DISTRO}
+
     def metadata(self) -> dict[str, Any]:
         """``metadata.yaml`` of the closed files, in rosbag2's version-9 layout."""
         with_data = [f for f in self.files if f.count]
@@ -485,16 +561,7 @@ class BagWriter:
             'duration': {'nanoseconds': max(0, end - start)},
             'starting_time': {'nanoseconds_since_epoch': start},
             'message_count': sum(f.count for f in self.files),
-            'topics_with_message_count': [
-                {'topic_metadata': {
-                    'name': topic,
-                    'type': spec.msgtype,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': dump_qos_v9([spec.qos]),
-                    'type_description_hash': self._definitions[spec.msgtype][1],
-                 },
-                 'message_count': self.counts[topic]}
-                for topic, spec in self.topics.items()],
+            'topics_with_message_count': self._topics_metadata(self.counts),
             'compression_format': '',
             'compression_mode': '',
             'relative_file_paths': [f.path for f in self.files],
@@ -512,8 +579,7 @@ class BagWriter:
         target = self.path / 'metadata.yaml'
         tmp = self.path / '.metadata.yaml.tmp'
         try:
-            tmp.write_text(yaml.safe_dump(self.metadata(), sort_keys=False,
-                                          default_flow_style=False), encoding='utf-8')
+            tmp.write_text(_dump_yaml(self.metadata()), encoding='utf-8')
             os.replace(tmp, target)
         except OSError as err:
             msg = f'{target}: cannot write the bag metadata ({err.strerror})'

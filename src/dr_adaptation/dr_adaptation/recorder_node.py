@@ -10,8 +10,9 @@ Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock
 ``/clock``; parameter events and unstamped messages get the newest such time received
 (the receive time in the data's time base). A replay is thus time-true in sim time.
 
-Loss: in lockstep nothing is dropped (reliable, KEEP_ALL; the counts and any gaps in the
-sample indices are logged at the end). Every ``flush_period`` of data and of wall time
+Loss: in lockstep nothing is dropped (reliable, with the deep history of
+``topics.SAMPLE_QOS``: the recorder would have to fall 10 s behind to lose a sample;
+the counts and any gaps in the sample indices are logged at the end). Every ``flush_period`` of data and of wall time
 the open split file is closed and ``metadata.yaml`` rewritten: a SIGKILL loses at most
 the open split, i.e. less than ``flush_period`` of data (and at most ``flush_period`` +
 0.05 s of wall time of messages), plus what the middleware had not yet delivered.
