@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dr_plant_sim.protocol import SamplePacket, decode_sample
+from dr_plant_sim.protocol import RECEIVE_BUFFER, SamplePacket, decode_sample
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / 'config' / 'rig_emulated.yaml'
@@ -57,10 +57,11 @@ class EmulatorProcess:
             self.process.communicate()
 
 
-def client_socket() -> socket.socket:
-    """Bind a UDP socket to a free loopback port (the test's stand-in for the bridge)."""
+def client_socket(port: int = 0) -> socket.socket:
+    """Bind a UDP socket to a loopback port (0: a free one), the test's stand-in bridge."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(('127.0.0.1', 0))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+    sock.bind(('127.0.0.1', port))
     sock.settimeout(0.5)
     return sock
 

@@ -236,9 +236,7 @@ def test_bridge_killed_the_target_watchdog_zeroes_the_actuator(
         h.destroy_bridge()  # its socket is closed: no command, no keep-alive any more
         answered = bridge.tracker.last_answered
         # Listen where the bridge listened, to see what the target reports.
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            sock.bind(('127.0.0.1', port))
-            sock.settimeout(0.5)
+        with rig.client_socket(port) as sock:
             deadline = time.monotonic() + TIMEOUT_S
             while (packet := rig.receive(sock, deadline)) is not None:
                 packets.append(packet)

@@ -65,7 +65,14 @@ from rclpy.parameter import Parameter
 
 from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
-from .protocol import MAX_DATAGRAM, CommandFlag, CommandPacket, SamplePacket, encode_command
+from .protocol import (
+    MAX_DATAGRAM,
+    RECEIVE_BUFFER,
+    CommandFlag,
+    CommandPacket,
+    SamplePacket,
+    encode_command,
+)
 from .rig_link import (
     PARAMETER_DESCRIPTIONS,
     READ_ONLY,
@@ -113,6 +120,7 @@ class HardwareBridge(Node):
         config = self.config
         self.tracker = SampleTracker(round(1.0e9 * config.sample_period))
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         try:
             self._sock.bind((config.listen_address, config.listen_port))
         except OSError as err:

@@ -47,6 +47,10 @@ SAMPLE_SIZE = _SAMPLE_BODY.size + _CRC.size  #: bytes of a SamplePacket (68)
 COMMAND_SIZE = _COMMAND_BODY.size + _CRC.size  #: bytes of a CommandPacket (32)
 #: Largest datagram either side needs to receive (a bigger one is malformed anyway).
 MAX_DATAGRAM = 2048
+#: Receive buffer both ends ask for [bytes]: about 1 s of packets at 1 kHz (the kernel
+#: counts ~1 kB a datagram), so a receiver stalled for a moment loses nothing. The
+#: kernel caps it at net.core.rmem_max (4 MB on the project's machines).
+RECEIVE_BUFFER = 1 << 20
 
 
 class SampleFlag(enum.IntFlag):

@@ -56,6 +56,7 @@ from .config import PlantSimConfig
 from .protocol import (
     MAX_DATAGRAM,
     NO_COMMAND,
+    RECEIVE_BUFFER,
     CommandFlag,
     ProtocolError,
     SampleFlag,
@@ -171,6 +172,7 @@ class RigEmulator:
         self.options = options
         self.counters = EmulatorCounters()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         try:
             self._sock.bind((LOOPBACK, options.port))
         except OSError as err:
