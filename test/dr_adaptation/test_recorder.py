@@ -211,18 +211,20 @@ def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # no
     path = tmp_path / 'bag'
     recorder = start_recorder(path, 'flush_period:=0.5')
     processes.append(recorder)
-    publisher = start_publisher(4.0, rate=1000.0)
+    publisher = start_publisher(4.0, rate=2000.0)
     processes.append(publisher)
-    published = int(publisher.wait_for('published 2000').split()[1])
-    recorder.popen.send_signal(signal.SIGINT)
+    published = int(publisher.wait_for('published 1500').split()[1])
+    publisher.stop()  # the run ends (at least `published` samples went out)...
+    recorder.popen.send_signal(signal.SIGINT)  # ...then the recorder is stopped
     assert recorder.finish() == 0, recorder.stderr
     assert 'closed:' in recorder.stderr + '\n'.join(recorder.seen)
     run = read_run(path)
     assert sorted(p.name for p in path.glob('*.mcap')) == ['bag.mcap']
     count = contiguous_samples(run)
     assert count == run.sample.size  # from 0, no gap
-    # Everything received up to the signal is in the bag (some ms of data in flight).
-    assert published - 100 <= count <= 4000
+    # Everything delivered before the signal is in the bag: nothing of the open split
+    # or of the middleware's queue is lost on a clean stop.
+    assert published <= count <= published + 200
 
 
 @pytest.mark.parametrize('storage', [
@@ -232,9 +234,10 @@ def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage
     flush_period = 0.5
     recorder = start_recorder(path, f'flush_period:={flush_period}', f'storage:={storage}')
     processes.append(recorder)
-    publisher = start_publisher(4.0, rate=1000.0)  # real time: 1 s of data a second
+    rate = 2000.0  # samples of wall time per second; the data are 1 kHz
+    publisher = start_publisher(4.0, rate=rate)
     processes.append(publisher)
-    published = int(publisher.wait_for('published 2500').split()[1])
+    published = int(publisher.wait_for('published 1500').split()[1])
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.finish()
     run = read_run(path)
@@ -244,8 +247,8 @@ def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage
     print(f'SIGKILL ({storage}, flush_period {flush_period} s): {published} samples '
           f'published before the kill, {count} in the bag, {lost} lost')
     # At most flush_period of data (500 samples) in the open split, plus what was in
-    # flight: 0.1 s of data allowed for a loaded machine.
-    assert lost <= flush_period * 1000 + 100
+    # flight: 0.1 s of wall time allowed for a loaded machine.
+    assert lost <= flush_period * 1000 + 0.1 * rate
     assert count > 0 and run.counts['/adaptation_status'] >= 1
 
 
