@@ -419,15 +419,35 @@ def test_lockstep_watchdog_does_not_skip_commands_held_at_the_horizon(harness) -
     # no command for 41, a zero with enabled = False for 42, then the law from 43).
     counts = {k: len(table.get(k, [])) for k in range(52)}
     assert [k for k, count in counts.items() if count != 1] == []
-    assert_commands(h.commands, range(52), 100.0, 0.0102, x_a_known)
+    assert_commands(h.commands[:52], range(52), 100.0, 0.0102, x_a_known)
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'controller_node.py _send_ready_commands: held at the horizon in lockstep while samples '
-    'keep coming (a realtime plant, another graph in the domain), the buffer moves past the '
-    'held command; law.command raises DelayBufferError inside the status/timer callback and '
-    'the node dies (seen in a process: FATAL "Exception in \'timers\' callback")'))
+    'controller_node.py _watch: when a hold at the horizon ends (a status, or '
+    'supervisor_timeout), _last_sample_wall still dates from before the hold, so the next '
+    'watch tick (<= 0.1 s later, before the plant can answer) trips the watchdog: a '
+    'spurious zero command (enabled = False) for a sample the law commands too'))
+def test_lockstep_no_watchdog_zero_right_after_a_hold_ends(harness) -> None:
+    h = harness(gain=100.0, delay=0.0102, lockstep=True, watchdog_timeout=0.2,
+                supervisor_timeout=60.0)
+    h.publish_status(next_event_sample=40)
+    h.feed(range(42), x_a_known)
+    assert h.spin_until(lambda: len(h.commands) >= 41)
+    h.spin_for(0.6)  # held for longer than watchdog_timeout: no trip (a81766a)
+    h.publish_status(next_event_sample=-1, sample=40)
+    assert h.spin_until(lambda: len(h.commands) >= 52)
+    # The plant answers 0.1 s after the hold ended: half the watchdog_timeout (the
+    # watch timer ticks every 0.05 s).
+    h.spin_for(0.1)
+    h.feed(range(42, 60), x_a_known)
+    h.spin_until(lambda: sum(c.sample >= 69 for c in h.commands) >= 1, timeout=1.0)
+    zeros = [c.sample for c in h.commands if not c.enabled]
+    assert zeros == [], f'watchdog zero(s) for samples {zeros} although samples never stopped'
+    assert_commands(h.commands, range(70), 100.0, 0.0102, x_a_known)
+
+
 def test_lockstep_samples_past_the_buffer_while_held_do_not_crash_the_node(harness) -> None:
+    """Found by this test (then an xfail): DelayBufferError killed the node (d100923)."""
     h = harness(gain=100.0, delay=0.0102, max_delay=0.05, lockstep=True,
                 watchdog_timeout=30.0, supervisor_timeout=60.0)  # buffer: 52 samples
     h.publish_status(next_event_sample=10)
@@ -437,9 +457,13 @@ def test_lockstep_samples_past_the_buffer_while_held_do_not_crash_the_node(harne
         h.publish_status(next_event_sample=-1, sample=10)
         h.spin_until(lambda: len(h.commands) > 11, timeout=1.0)
         h.feed(range(200, 210), x_a_known)
-        h.spin_until(lambda: h.commands[-1].sample >= 209, timeout=1.0)
+        h.spin_until(lambda: h.commands[-1].sample >= 219, timeout=1.0)
     except DelayBufferError as err:
         msg = f'a callback of the node raised {err!r}'
         raise AssertionError(msg) from err
-    # The commands it can still compute go on (those it cannot are skipped, not faked).
-    assert h.commands[-1].sample >= 209
+    # Commands 11.. needed samples the buffer no longer had: skipped and counted, never
+    # faked; from the first one it can compute (x_a[k - 11] still kept) the law goes on.
+    assert h.controller.skipped_commands > 0
+    after = h.commands[11:]
+    assert after[0].sample == 11 + h.controller.skipped_commands
+    assert_commands(after, range(after[0].sample, 220), 100.0, 0.0102, x_a_known)
