@@ -114,7 +114,7 @@ def _stop(process: subprocess.Popen[bytes], grace: float = 5.0) -> int | None:
 def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                    progress: Callable[[Progress], None] | None = None,
                    domain_id: int | None = None, timeout: float | None = None,
-                   executor: str = 'events') -> ExperimentResult:
+                   executor: str = 'events', bag: Path | None = None) -> ExperimentResult:
     """Run ``scenario`` through the node graph; see the module docstring.
 
     Parameters
@@ -129,6 +129,9 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         Called about once a second with a :class:`Progress`.
     domain_id : int, optional
         ROS domain for the run (default: a random one in 1..101).
+    bag : Path, optional
+        Record every topic into this rosbag2 directory with the ``recorder`` node (as a
+        process of its own, or in this process with ``in_process``).
     timeout : float, optional
         Give up after this many seconds of wall time (default: generous, from the
         scenario's duration).
@@ -138,7 +141,9 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     from .monitor import ExperimentMonitor
 
     out.mkdir(parents=True, exist_ok=True)
-    params = write_parameter_file(experiment_document(scenario), out / 'params.yaml')
+    monitors = 2 if bag is not None else 1
+    params = write_parameter_file(experiment_document(scenario, monitors=monitors),
+                                  out / 'params.yaml')
     graph_scenario = scenario_from_document(yaml.safe_load(params.read_text()), str(params))
     domain = random.randint(1, 101) if domain_id is None else domain_id
     if timeout is None:
@@ -158,24 +163,42 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     try:
         monitor = ExperimentMonitor(graph_scenario, progress=progress, context=context)
         nodes.append(monitor)
+        recorder_parameters = {'bag_path': str(bag), 'overwrite': True,
+                               'scenario_file': str(params)} if bag is not None else None
         if in_process:
+            if recorder_parameters is not None:
+                nodes.append(_in_process_recorder(context, recorder_parameters))
             nodes.extend(_in_process_nodes(context))
         else:
             (out / 'logs').mkdir(exist_ok=True)
-            for package, name in NODES:
+            graph = list(NODES)
+            if recorder_parameters is not None:
+                graph.insert(0, ('dr_adaptation', 'recorder'))
+            for package, name in graph:
                 logs[name] = out / 'logs' / f'{name}.log'
                 log_files[name] = logs[name].open('wb')
-                extra = [] if name == 'plant_sim' else ['-p', 'use_sim_time:=true']
+                if name == 'recorder':
+                    arguments = ['--ros-args']
+                    for key, value in (recorder_parameters or {}).items():
+                        text = str(value).lower() if isinstance(value, bool) else str(value)
+                        arguments += ['-p', f'{key}:={text}']
+                else:
+                    arguments = ros_args + ([] if name == 'plant_sim'
+                                            else ['-p', 'use_sim_time:=true'])
                 processes[name] = subprocess.Popen(
-                    [_executable(package, name), *ros_args, *extra], env=env,
+                    [_executable(package, name), *arguments], env=env,
                     stdout=log_files[name], stderr=subprocess.STDOUT)
         _spin(context, nodes, monitor, processes, logs, started + timeout, executor)
         record = monitor.record()
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
                                 domain, logs)
     finally:
-        for process in processes.values():
-            _stop(process)
+        for name, process in processes.items():
+            # The recorder last: it writes what the middleware still holds, then closes.
+            if name != 'recorder':
+                _stop(process)
+        if 'recorder' in processes:
+            _stop(processes['recorder'], grace=30.0)
         for handle in log_files.values():
             handle.close()
         for node in nodes:
@@ -186,6 +209,15 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
+
+
+def _in_process_recorder(context: Any, parameters: dict[str, Any]) -> Any:
+    from rclpy.parameter import Parameter
+
+    from .recorder_node import RecorderNode
+
+    return RecorderNode(context=context, parameter_overrides=[
+        Parameter(key, value=value) for key, value in parameters.items()])
 
 
 def _in_process_nodes(context: Any) -> list[Any]:
@@ -224,7 +256,7 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
             code = process.poll()
             if code is None:
                 continue
-            if name == 'plant_sim' and code == 0:
+            if name in ('plant_sim', 'recorder') and code == 0:
                 if not plant_done_at:
                     plant_done_at.append(now)
                 continue

@@ -1,10 +1,11 @@
 """``dr-experiment SCENARIO.yaml --out DIR``: the experiment through the ROS 2 node graph.
 
-Starts ``plant_sim``, ``dr_controller`` and ``adaptation_supervisor`` as separate
-processes (as ``ros2 run`` would) in an isolated ROS domain with localhost-only
-discovery, shows progress while they run, stops them at the end or on Ctrl-C, and
-writes ``DIR/summary.json`` and the figures from what went over the topics (the same
-files as ``dr-simulate``). ``--in-process`` runs the nodes in this process instead.
+Starts ``plant_sim``, ``dr_controller``, ``adaptation_supervisor`` and the ``recorder``
+as separate processes (as ``ros2 run`` would) in an isolated ROS domain with
+localhost-only discovery, shows progress while they run, stops them at the end or on
+Ctrl-C, and writes ``DIR/summary.json`` and the figures from what went over the topics
+(the same files as ``dr-simulate``), the bag ``DIR/bag`` and its report ``DIR/report``
+(``dr-report``, from the bag alone). ``--in-process`` runs the nodes in this process.
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS domain of the run (default: a random one in 1..101)')
     parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
+    parser.add_argument('--no-record', action='store_true',
+                        help='no bag (and so no report from it)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     args = parser.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
@@ -65,11 +68,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..experiment import ExperimentError, run_experiment
 
     layout = 'in one process' if args.in_process else 'as separate processes'
+    bag = None if args.no_record else out / 'bag'
     print(f'dr-experiment: {scenario.source}, nodes {layout}')
     try:
         result = run_experiment(scenario, out, in_process=args.in_process,
                                 progress=None if args.quiet else _progress_printer(),
-                                domain_id=args.domain_id)
+                                domain_id=args.domain_id, bag=bag)
     except ExperimentError as err:
         print()
         fail(f'the experiment failed: {err}', code=1)
@@ -90,6 +94,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         'loop_wall_seconds': seconds, 'startup_seconds': result.startup_time,
         'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id},
         plots=not args.no_plots)
+    if bag is not None:
+        from . import report
+
+        print(f'dr-experiment: bag {bag}; its report (dr-report):')
+        report_argv = [str(bag), '--out', str(out / 'report')]
+        report.main([*report_argv, '--no-plots'] if args.no_plots else report_argv)
     return 0
 
 
