@@ -161,9 +161,15 @@ class ControllerNode(Node):
             return
         horizon = int(msg.next_event_sample)
         self._horizon = math.inf if horizon < 0 else horizon
-        self._blocked_since = None
+        self._end_hold()
         if self._newest is not None:
             self._send_ready_commands()
+
+    def _end_hold(self) -> None:
+        """A hold at the horizon is over: its time does not count for the watchdog."""
+        if self._blocked_since is not None:
+            self._last_sample_wall = max(self._last_sample_wall, time.monotonic())
+        self._blocked_since = None
 
     def _send_ready_commands(self) -> None:
         law, horizon = self.law, self._horizon
@@ -218,7 +224,7 @@ class ControllerNode(Node):
                 f'sample {self._horizon}: continuing without it, last pair kept '
                 f'(g = {self.law.gain:g} N/m, tau = {self.law.delay:g} s)')
             self._horizon = math.inf
-            self._blocked_since = None
+            self._end_hold()
             self._send_ready_commands()
 
 
