@@ -252,9 +252,14 @@ def scenario_of(params: Path, overrides: Sequence[str] = ()) -> Scenario:
 
 
 def dr_on_pair(statuses: list[AdaptationStatus]) -> tuple[float, float]:
-    status = next(s for s in statuses if s.sample == DR_ON_SAMPLE and s.pair_changed)
-    assert status.event == 1  # EVENT_DR_ON
-    return status.gain, status.delay
+    """Return the pair the supervisor switched on at DR_ON_SAMPLE (as published)."""
+    found = [s for s in statuses if s.sample == DR_ON_SAMPLE and s.pair_changed]
+    # Seen once in ~30 process graphs: the supervisor got no sample and its START status
+    # never reached the controller (the plant had matched its readers 28 ms after start).
+    assert found, (f'no DR_ON status in {len(statuses)} statuses: the supervisor never '
+                   'switched the DR on')
+    assert found[0].event == 1  # EVENT_DR_ON
+    return found[0].gain, found[0].delay
 
 
 # ------------------------------------------------------------------ (a) supervisor killed
