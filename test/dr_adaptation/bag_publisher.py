@@ -58,6 +58,9 @@ def main() -> int:
     parser.add_argument('--rate', type=float, default=0.0, help='samples/s of wall time')
     parser.add_argument('--subscribers', type=int, default=1)
     parser.add_argument('--start-timeout', type=float, default=20.0)
+    parser.add_argument('--wait-for', action='append', default=[], metavar='NODE',
+                        help='also wait until this node subscribes to every topic (a '
+                        'killed process stays in the subscription count for a while)')
     args = parser.parse_args()
     run = scenario(args.duration)
     record = run_scenario(run)
@@ -70,9 +73,17 @@ def main() -> int:
     clock = node.create_publisher(Clock, CLOCK, CLOCK_QOS)
     try:
         deadline = time.monotonic() + args.start_timeout
-        while (samples.get_subscription_count() < args.subscribers
-               or commands.get_subscription_count() < args.subscribers
-               or status.get_subscription_count() < args.subscribers):
+        def subscribed() -> bool:
+            for publisher in (samples, commands, status):
+                if publisher.get_subscription_count() < args.subscribers:
+                    return False
+                names = {info.node_name for info in
+                         node.get_subscriptions_info_by_topic(publisher.topic_name)}
+                if not set(args.wait_for) <= names:
+                    return False
+            return True
+
+        while not subscribed():
             if time.monotonic() > deadline:
                 print('error: no subscribers', file=sys.stderr, flush=True)
                 return 1

@@ -18,6 +18,7 @@ import sys
 import textwrap
 import threading
 import time
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -63,6 +64,7 @@ class Process:
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
         self.stderr = ''
+        self.name = ''
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
@@ -101,18 +103,26 @@ class Process:
 
 
 def start_recorder(path: Path, *parameters: str) -> Process:
+    # A unique node name: the publisher waits for this one (a recorder killed by an
+    # earlier test stays in the graph until its DDS lease runs out).
+    name = f'recorder_{uuid.uuid4().hex[:8]}'
     args = [sys.executable, '-m', 'dr_adaptation.recorder_node', '--ros-args',
-            '-p', f'bag_path:={path}', '-p', f'scenario_file:={SCENARIO}']
+            '-r', f'__node:={name}', '-p', f'bag_path:={path}',
+            '-p', f'scenario_file:={SCENARIO}']
     for item in parameters:
         args += ['-p', item]
     process = Process(args)
+    process.name = name
     process.wait_for('recorder: ready')
     return process
 
 
-def start_publisher(duration: float, rate: float = 0.0) -> Process:
-    return Process([sys.executable, str(PUBLISHER), '--duration', str(duration),
-                    '--rate', str(rate)])
+def start_publisher(duration: float, rate: float = 0.0, *,
+                    recorder: Process | None = None) -> Process:
+    args = [sys.executable, str(PUBLISHER), '--duration', str(duration), '--rate', str(rate)]
+    if recorder is not None:
+        args += ['--wait-for', recorder.name]
+    return Process(args)
 
 
 @pytest.fixture
@@ -130,7 +140,8 @@ def test_round_trip_every_message_and_value(tmp_path: Path, processes) -> None: 
     path = tmp_path / 'bag'
     recorder = start_recorder(path)
     processes.append(recorder)
-    publisher = start_publisher(4.0)  # unthrottled: bursts of thousands of messages
+    # Unthrottled: bursts of thousands of messages.
+    publisher = start_publisher(4.0, recorder=recorder)
     processes.append(publisher)
     publisher.wait_for('done')  # every message acknowledged by the recorder's readers
     recorder.popen.send_signal(signal.SIGINT)  # it writes what was delivered, then closes
@@ -211,7 +222,7 @@ def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # no
     path = tmp_path / 'bag'
     recorder = start_recorder(path, 'flush_period:=0.5')
     processes.append(recorder)
-    publisher = start_publisher(4.0, rate=2000.0)
+    publisher = start_publisher(4.0, rate=2000.0, recorder=recorder)
     processes.append(publisher)
     published = int(publisher.wait_for('published 1500').split()[1])
     publisher.stop()  # the run ends (at least `published` samples went out)...
@@ -235,7 +246,7 @@ def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage
     recorder = start_recorder(path, f'flush_period:={flush_period}', f'storage:={storage}')
     processes.append(recorder)
     rate = 2000.0  # samples of wall time per second; the data are 1 kHz
-    publisher = start_publisher(4.0, rate=rate)
+    publisher = start_publisher(4.0, rate=rate, recorder=recorder)
     processes.append(publisher)
     published = int(publisher.wait_for('published 1500').split()[1])
     recorder.popen.send_signal(signal.SIGKILL)

@@ -120,7 +120,7 @@ def test_lockstep_drives_the_supervisor_to_the_recorded_decisions(recorded) -> N
     context = Context()
     rclpy.init(context=context)
     node = None
-    process = player(path)
+    process = player(path, 'wait_for_node:=supervisor_stand_in')
     try:
         node = SupervisorStandIn(scenario.supervisor, context)
         executor = SingleThreadedExecutor(context=context)
@@ -149,7 +149,7 @@ def test_timed_mode_keeps_the_recorded_timing(recorded) -> None:  # noqa: ANN001
     rclpy.init(context=context)
     node = None
     rate = 10.0  # 4 s of data in 0.4 s
-    process = player(path, 'mode:=timed', f'rate:={rate}')
+    process = player(path, 'mode:=timed', f'rate:={rate}', 'wait_for_node:=timed_listener')
     try:
         node = Node('timed_listener', context=context)
         arrivals: list[tuple[int, float]] = []
@@ -186,6 +186,17 @@ def test_unplayable_bags_are_named_errors(tmp_path: Path) -> None:
              (clock_only, 'no topic displacements (dr_interfaces/msg/DisplacementSample)')]
     (tmp_path / 'half').mkdir()
     cases.append((tmp_path / 'half', 'no metadata.yaml'))
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(tmp_path / 'strings', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection('/displacements', 'std_msgs/msg/String',
+                                           typestore=store)
+        writer.write(connection, 1, store.serialize_cdr(
+            store.types['std_msgs/msg/String'](data='x'), 'std_msgs/msg/String'))
+    cases.append((tmp_path / 'strings', 'has type std_msgs/msg/String, expected '
+                  'dr_interfaces/msg/DisplacementSample'))
     for path, expected in cases:
         result = subprocess.run(
             [sys.executable, '-m', 'dr_plant_sim.bag_player_node', '--ros-args',
@@ -225,7 +236,7 @@ def test_lockstep_drives_the_supervisor_node_to_the_recorded_decisions(recorded)
         end = time.monotonic() + 1.0  # discovery of the service by its client
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        process = player(path)
+        process = player(path, 'wait_for_node:=adaptation_supervisor')
         decisions: list[Any] = []
 
         def done() -> bool:

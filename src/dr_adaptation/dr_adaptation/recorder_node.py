@@ -12,8 +12,9 @@ Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock
 
 Loss: in lockstep nothing is dropped (reliable, with the deep history of
 ``topics.SAMPLE_QOS``: the recorder would have to fall 10 s behind to lose a sample;
-the counts and any gaps in the sample indices are logged at the end). Every ``flush_period`` of data and of wall time
-the open split file is closed and ``metadata.yaml`` rewritten: a SIGKILL loses at most
+the counts and any gaps in the sample indices are logged at the end). Every
+``flush_period`` of data and of wall time the open split file is closed and
+``metadata.yaml`` rewritten: a SIGKILL loses at most
 the open split, i.e. less than ``flush_period`` of data (and at most ``flush_period`` +
 0.05 s of wall time of messages), plus what the middleware had not yet delivered.
 SIGINT / SIGTERM close the bag cleanly (and merge the splits into one file).
@@ -47,7 +48,8 @@ from dr_controller.topics import (
     STATUS_QOS,
 )
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterEvent
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -92,7 +94,7 @@ def sample_index(data: bytes) -> int:
 class RecorderNode(Node):
     """The recorder (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
         fixed = {'read_only': True}
         self.declare_parameter('bag_path', '', ParameterDescriptor(
@@ -155,7 +157,8 @@ class RecorderNode(Node):
             stamped = TOPICS[graph].stamped
             self.create_subscription(
                 msg_type, graph,
-                lambda data, n=name, s=stamped, g=graph: self._on_message(n, s, g, data),
+                lambda data, n=name, s=stamped, g=graph: self._on_message(  # type: ignore[misc]
+                    n, s, g, data),
                 qos, raw=True)
         period = min(0.05, self.flush_period / 4)
         self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))

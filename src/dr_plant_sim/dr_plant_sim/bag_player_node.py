@@ -20,7 +20,8 @@ modes:
 
 Parameters: ``bag_path`` (required), ``mode`` (lockstep | timed), ``rate``,
 ``clock_every`` (0: no /clock), ``expected_subscribers`` (wait for this many
-subscribers of ``displacements`` before the first sample), ``start_timeout`` [s],
+subscribers of ``displacements`` before the first sample), ``wait_for_node`` (and for
+a subscriber of this node, e.g. ``adaptation_supervisor``), ``start_timeout`` [s],
 ``status_timeout`` [s] (lockstep: longest wait for a decision), ``exit_when_done``.
 The timers run on the steady clock, never on sim time.
 """
@@ -45,7 +46,8 @@ from dr_controller.topics import (
     STATUS_QOS,
 )
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -141,6 +143,9 @@ class BagPlayerNode(Node):
         self.declare_parameter('expected_subscribers', 1, ParameterDescriptor(
             description='subscribers of displacements to wait for before starting',
             integer_range=[IntegerRange(from_value=0, to_value=1000)], **fixed))
+        self.declare_parameter('wait_for_node', '', ParameterDescriptor(
+            description='also wait until this node subscribes to displacements (a killed '
+            'process stays in the subscriber count until its DDS lease ends)', **fixed))
         self.declare_parameter('start_timeout', 60.0, ParameterDescriptor(
             description='wall time to wait for subscribers (and the START status) [s]',
             **fixed))
@@ -160,6 +165,7 @@ class BagPlayerNode(Node):
         self.rate = float(value('rate').value)
         self.clock_every = int(value('clock_every').value)
         self.expected_subscribers = int(value('expected_subscribers').value)
+        self.wait_for_node = str(value('wait_for_node').value)
         self.start_timeout = float(value('start_timeout').value)
         self.status_timeout = float(value('status_timeout').value)
         self.exit_when_done = bool(value('exit_when_done').value)
@@ -172,7 +178,7 @@ class BagPlayerNode(Node):
         self._started: float | None = None
         self._created = time.monotonic()
         self._publisher = self.create_publisher(DisplacementSample, DISPLACEMENTS, SAMPLE_QOS)
-        self._clock = self.create_publisher(ClockMsg, CLOCK, CLOCK_QOS)
+        self._clock_publisher = self.create_publisher(ClockMsg, CLOCK, CLOCK_QOS)
         if self.mode == 'lockstep':
             self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                      STATUS_QOS)
@@ -208,12 +214,17 @@ class BagPlayerNode(Node):
     # ------------------------------------------------------------------ publishing
     def _ready(self) -> bool:
         """Subscribers (and, in lockstep, the supervisor's START status) are there."""
-        if self._publisher.get_subscription_count() >= self.expected_subscribers and (
-                self.mode == 'timed' or self.next_event is not None):
+        subscribed = self._publisher.get_subscription_count() >= self.expected_subscribers
+        if subscribed and self.wait_for_node:
+            subscribed = self.wait_for_node in {
+                info.node_name for info in
+                self.get_subscriptions_info_by_topic(self._publisher.topic_name)}
+        if subscribed and (self.mode == 'timed' or self.next_event is not None):
             return True
         if time.monotonic() - self._created > self.start_timeout:
             what = (f'{self._publisher.get_subscription_count()} of '
-                    f'{self.expected_subscribers} subscribers of displacements')
+                    f'{self.expected_subscribers} subscribers of displacements'
+                    + (f' (waiting for {self.wait_for_node})' if self.wait_for_node else ''))
             if self.mode == 'lockstep' and self.next_event is None:
                 what += ' and no AdaptationStatus from the supervisor'
             self._finish(1, f'bag_player: {what} after {self.start_timeout:g} s')
@@ -234,7 +245,7 @@ class BagPlayerNode(Node):
             if self.clock_every and recorded.sample % self.clock_every == 0:
                 stamp = Time(sec=recorded.stamp_ns // 1_000_000_000,
                              nanosec=recorded.stamp_ns % 1_000_000_000)
-                self._clock.publish(ClockMsg(clock=stamp))
+                self._clock_publisher.publish(ClockMsg(clock=stamp))
             self._publisher.publish(recorded.data)
             self.position += 1
             published += 1
