@@ -123,6 +123,9 @@ class EmulatorCounters:
     commands_received: int = 0  #: valid command packets
     on_time: int = 0  #: ticks that applied the command answering the previous sample
     missed: int = 0  #: ticks where that command was not there (held / zero)
+    #: Of those, ticks that came less than T/2 after the sample they needed the answer
+    #: to (the emulator's own lateness left the answerer no time: a burst after a stall).
+    missed_short: int = 0
     late: int = 0  #: answers that arrived after the tick that needed them
     duplicate: int = 0  #: answers to a sample already answered (dropped)
     out_of_order: int = 0  #: answers older than one already received (dropped)
@@ -389,6 +392,8 @@ class RigEmulator:
             else:
                 counters.missed += 1
                 flags |= SampleFlag.COMMAND_MISSED
+                if now - self._sent_ns[(k - 1) % _SENT_RING] < period // 2:
+                    counters.missed_short += 1
             saturations = plant.saturation_count
             plant.write(u)
             if plant.saturation_count != saturations:
@@ -425,6 +430,9 @@ class RigEmulator:
             'spin_s': self.options.spin,
             'warmup_s': self.options.warmup,
             'missed_fraction': self.counters.missed / ticks if ticks else 0.0,
+            #: Missed although the answerer had at least T/2: what the link is to blame for.
+            'missed_link_fraction': ((self.counters.missed - self.counters.missed_short)
+                                     / ticks if ticks else 0.0),
             'tick_lateness_us': _quantiles(self.tick_lateness_ns, 1.0e-3),
             'round_trip_us': _quantiles(self.round_trip_ns, 1.0e-3),
             'counters': counters,
@@ -439,7 +447,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f'({summary["achieved_rate_hz"]:.1f} Hz of {summary["sample_rate_hz"]:g}); '
         f'finished: {summary["finished"]}',
         f'  commands: {c["commands_received"]} valid, on time {c["on_time"]}, missed '
-        f'{c["missed"]} ({100 * summary["missed_fraction"]:.3f} %), late {c["late"]}, '
+        f'{c["missed"]} ({100 * summary["missed_fraction"]:.3f} %; '
+        f'{100 * summary["missed_link_fraction"]:.3f} % with >= T/2 to answer), late {c["late"]}, '
         f'duplicate {c["duplicate"]}, out of order {c["out_of_order"]}, future '
         f'{c["future"]}, lost (heartbeat) {c["heartbeat_gaps"]}, keep-alives '
         f'{c["keepalives"]}, malformed {c["malformed"] or 0}',
