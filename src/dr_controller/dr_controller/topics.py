@@ -1,9 +1,10 @@
 """Topic names and QoS profiles of the node graph (one place for every node and tool).
 
 ``displacements`` and ``actuation`` carry every sample: reliable, with a deep KEEP_LAST
-history (:data:`SAMPLE_DEPTH` samples, 10 s at 1 kHz). In lockstep nothing is dropped
+history (:data:`SAMPLE_DEPTH` samples, 100 s at 1 kHz). In lockstep nothing is dropped
 (the plant waits for the controller, and a reader would have to fall that far behind to
-lose a sample, which the monitor and the recorder count). KEEP_ALL would be the literal
+lose a sample, which the monitor and the recorder count; the recorder, the slowest
+reader, was seen up to ~30,000 samples behind in a 50 s run at 10x real time). KEEP_ALL would be the literal
 choice, but a reader that dies without leaving (SIGKILL) stays matched until its DDS
 lease ends and never acknowledges; a KEEP_ALL writer then fills up after ~5,000
 samples and its publish fails, taking the plant or the controller with it. A realtime
@@ -25,8 +26,8 @@ ACTUATION = 'actuation'  #: dr_interfaces/ActuationCommand
 ADAPTATION_STATUS = 'adaptation_status'  #: dr_interfaces/AdaptationStatus
 CLOCK = '/clock'  #: rosgraph_msgs/Clock, published by a lockstep plant
 
-#: Samples a per-sample writer or reader keeps (10 s at 1 kHz).
-SAMPLE_DEPTH = 10_000
+#: Samples a per-sample writer or reader keeps (100 s at 1 kHz).
+SAMPLE_DEPTH = 100_000
 
 #: Every sample (lockstep publishers, all subscribers).
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SAMPLE_DEPTH,
