@@ -4,7 +4,7 @@
 history (:data:`SAMPLE_DEPTH` samples, 100 s at 1 kHz). In lockstep nothing is dropped
 (the plant waits for the controller, and a reader would have to fall that far behind to
 lose a sample, which the monitor and the recorder count; the recorder, the slowest
-reader, was seen up to ~30,000 samples behind in a 50 s run at 10x real time). KEEP_ALL would be the literal
+reader, was seen to fall up to ~4 s of wall time behind a 50 s run at 7x real time). KEEP_ALL would be the literal
 choice, but a reader that dies without leaving (SIGKILL) stays matched until its DDS
 lease ends and never acknowledges; a KEEP_ALL writer then fills up after ~5,000
 samples and its publish fails, taking the plant or the controller with it. A realtime
