@@ -1,14 +1,14 @@
 """Topic names and QoS profiles of the node graph (one place for every node and tool).
 
 ``displacements`` and ``actuation`` carry every sample: reliable, with a deep KEEP_LAST
-history (:data:`SAMPLE_DEPTH` samples, 100 s at 1 kHz). In lockstep nothing is dropped
-(the plant waits for the controller, and a reader would have to fall that far behind to
-lose a sample, which the monitor and the recorder count; the recorder, the slowest
-reader, was seen to fall up to ~4 s of wall time behind a 50 s run at 7x real time). KEEP_ALL would be the literal
-choice, but a reader that dies without leaving (SIGKILL) stays matched until its DDS
-lease ends and never acknowledges; a KEEP_ALL writer then fills up after ~5,000
-samples and its publish fails, taking the plant or the controller with it. A realtime
-plant uses a shorter history so it never blocks. ``adaptation_status`` is latched
+history (:data:`SAMPLE_DEPTH` samples, 100 s at 1 kHz). In lockstep nothing is dropped:
+the plant waits for the controller, and a reader would have to fall that far behind to
+lose a sample (the monitor and the recorder count them; the recorder, the slowest
+reader, was seen ~4 s of wall time behind a 50 s run at 7x real time). KEEP_ALL would
+be the literal choice, but a reader that dies without leaving (SIGKILL) stays matched
+until its DDS lease ends and never acknowledges; a KEEP_ALL writer then fills up after
+~5,000 samples and its publish fails, taking the plant or the controller with it. A
+realtime plant uses a shorter history so it never blocks. ``adaptation_status`` is latched
 (transient local): a node that starts late still gets the supervisor's last decisions.
 """
 
