@@ -120,9 +120,29 @@ class Recorder:
                                  SAMPLE_QOS, raw=True)
         self.actuation = node.create_subscription(ActuationCommand, ACTUATION,
                                                   self._on_command, SAMPLE_QOS, raw=True)
-        node.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
-                                 STATUS_QOS)
+        self.status = node.create_subscription(AdaptationStatus, ADAPTATION_STATUS,
+                                               self._on_status, STATUS_QOS)
         self.publisher = node.create_publisher(DisplacementSample, DISPLACEMENTS, SAMPLE_QOS)
+        self._gate: Any = None
+
+    def open_gate(self, timeout: float = TIMEOUT_S) -> None:
+        """Let the plant start: be its last expected subscriber once all is matched here.
+
+        plant_sim starts when its displacements writer has matched the expected readers;
+        that says nothing of the other directions. Seen without this gate: the recorder
+        got no status and no command for the first ~7,000 samples (the plant had
+        matched its readers 58 ms after start). So the plant waits for one more
+        subscriber (graph_parameters), created here once this node has the controller's
+        and the supervisor's writers and the START status.
+        """
+        require(self.spin_until(lambda: self.actuation.get_publisher_count() >= 1
+                                and self.status.get_publisher_count() >= 1
+                                and any(s.event == 3 for s in self.statuses), timeout),
+                'the controller and the supervisor did not show up')
+        self.spin_until(lambda: False, timeout=0.3)  # the writers' side of the match
+        if self._gate is None:
+            self._gate = self.node.create_subscription(
+                DisplacementSample, DISPLACEMENTS, lambda data: None, SAMPLE_QOS, raw=True)
 
     def _on_sample(self, data: bytes) -> None:
         self.samples.append(decode_displacement(data))
@@ -237,9 +257,12 @@ def domains(isolated_ros_environment) -> Iterator[int]:
 
 
 def graph_parameters(directory: Path, duration: float, overrides: list[str]) -> Path:
-    """Write the parameter file dr-experiment writes (one monitor: the recorder), overridden."""
+    """Write the parameter file dr-experiment writes, overridden.
+
+    Two monitors: the recorder and its gate (:meth:`Recorder.open_gate`).
+    """
     scenario = load_scenario(CONFIG / 'paper_sim.yaml', [f'plant_sim.duration={duration}'])
-    document = apply_overrides(experiment_document(scenario, monitors=1), [
+    document = apply_overrides(experiment_document(scenario, monitors=2), [
         # A stalled run fails in seconds rather than the scenario's 10 s.
         'plant_sim.lockstep.command_timeout=3.0', *overrides])
     directory.mkdir(parents=True, exist_ok=True)
@@ -299,6 +322,7 @@ def run_with_supervisor_killed(directory: Path, domains: Iterator[int], *,
         processes.start('dr_controller', *extra)
         supervisor = processes.start('adaptation_supervisor', *extra)
         plant = processes.start('plant_sim')
+        recorder.open_gate()
         require(recorder.spin_until(lambda: recorder.newest_sample >= 6500
                                     or plant.poll() is not None), 'the run did not start')
         require(supervisor.poll() is None and plant.poll() is None,
@@ -355,9 +379,11 @@ def test_supervisor_killed_loop_runs_to_the_end(supervisor_killed) -> None:
     assert 'Failed to publish' not in run.logs['plant_sim']
     assert_ran_to_the_end(run)
     assert 'no decision from the supervisor for 1 s' in run.logs['dr_controller']
-    # Not checked here: one command per sample. When the hold ends the watchdog may
-    # still send a spurious zero (test_controller_node.py, xfail
-    # test_lockstep_no_watchdog_zero_right_after_a_hold_ends); seen in 1 run of 3.
+    # One command per sample, each enabled: no watchdog zero while held at the horizon
+    # (a81766a), nor right after the hold ended (2f111c0; seen in 1 run of 3 before).
+    table = run.command_table()
+    extra = [k for k in range(run.n_samples) if len(table[k]) != 1 or not table[k][0].enabled]
+    assert extra == [], f'samples with a zero or more than one command: {extra[:10]}'
 
 
 def test_supervisor_killed_on_sim_time_loop_runs_to_the_end(tmp_path_factory,
@@ -410,6 +436,7 @@ def run_with_plant_restarted(directory: Path, domains: Iterator[int], *,
         processes.start('dr_controller')
         processes.start('adaptation_supervisor')
         plant = processes.start('plant_sim')
+        recorder.open_gate()
         require(recorder.spin_until(lambda: recorder.newest_sample >= 5600
                                     or plant.poll() is not None), 'the first run did not start')
         require(plant.poll() is None, processes.log('plant_sim')[-600:])

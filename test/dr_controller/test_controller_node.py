@@ -422,12 +422,12 @@ def test_lockstep_watchdog_does_not_skip_commands_held_at_the_horizon(harness) -
     assert_commands(h.commands[:52], range(52), 100.0, 0.0102, x_a_known)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'controller_node.py _watch: when a hold at the horizon ends (a status, or '
-    'supervisor_timeout), _last_sample_wall still dates from before the hold, so the next '
-    'watch tick (<= 0.1 s later, before the plant can answer) trips the watchdog: a '
-    'spurious zero command (enabled = False) for a sample the law commands too'))
 def test_lockstep_no_watchdog_zero_right_after_a_hold_ends(harness) -> None:
+    """No watchdog zero just after a hold at the horizon ends.
+
+    Found by this test (then an xfail): the silence during the hold counted, and the
+    next watch tick sent a spurious zero (fixed in 2f111c0).
+    """
     h = harness(gain=100.0, delay=0.0102, lockstep=True, watchdog_timeout=0.2,
                 supervisor_timeout=60.0)
     h.publish_status(next_event_sample=40)
