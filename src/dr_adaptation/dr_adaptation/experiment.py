@@ -82,6 +82,35 @@ def write_parameter_file(document: dict[str, Any], path: Path) -> Path:
     return path
 
 
+def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
+    """A ROS domain in 1..101 where no other node is seen, for an isolated run.
+
+    A probe node listens ``listen`` seconds on each candidate (participants on
+    localhost answer within milliseconds); candidates are drawn at random, so that
+    sessions started together spread out.
+    """
+    import rclpy
+
+    candidates = random.sample(range(1, 102), k=min(attempts, 101))
+    for domain in candidates:
+        context = rclpy.context.Context()
+        rclpy.init(context=context, domain_id=domain)
+        try:
+            node = rclpy.create_node('dr_experiment_probe', context=context)
+            deadline = time.monotonic() + listen
+            alone = True
+            while alone and time.monotonic() < deadline:
+                time.sleep(0.05)
+                alone = node.get_node_names() == [node.get_name()]
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        if alone:
+            return domain
+    msg = f'no free ROS domain among {len(candidates)} tried (each has nodes running)'
+    raise ExperimentError(msg)
+
+
 def _executable(package: str, name: str) -> str:
     """The console script next to this interpreter, else the ament install's."""
     beside = Path(sys.executable).with_name(name)
@@ -128,7 +157,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     progress : callable, optional
         Called about once a second with a :class:`Progress`.
     domain_id : int, optional
-        ROS domain for the run (default: a random one in 1..101).
+        ROS domain for the run (default: one in 1..101 where no node is seen).
     bag : Path, optional
         Record every topic into this rosbag2 directory with the ``recorder`` node (as a
         process of its own, or in this process with ``in_process``).
@@ -145,7 +174,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     params = write_parameter_file(experiment_document(scenario, monitors=monitors),
                                   out / 'params.yaml')
     graph_scenario = scenario_from_document(yaml.safe_load(params.read_text()), str(params))
-    domain = random.randint(1, 101) if domain_id is None else domain_id
+    domain = free_domain() if domain_id is None else domain_id
     if timeout is None:
         timeout = 120.0 + 10.0 * scenario.plant.duration
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

@@ -1,0 +1,85 @@
+"""The main job end to end: ``dr-experiment`` as a user runs it, bag and report included."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dr_adaptation.bag import contiguous_samples, read_run  # noqa: E402
+from dr_adaptation.runner import run_scenario  # noqa: E402
+from dr_adaptation.scenario import load_scenario  # noqa: E402
+from dr_adaptation.summary import experiment_summary  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+ROOT = Path(__file__).resolve().parents[2]
+# 16 s: the DR from 5 s and the first correction at 15 s, with the summary's windows.
+OVERRIDE = 'plant_sim.duration=16.0'
+
+
+def _numbers(value, path=''):
+    """Every number of a JSON document with its path (None for NaN, as written)."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if key != 'run':
+                yield from _numbers(item, f'{path}.{key}')
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            yield from _numbers(item, f'{path}[{index}]')
+    else:
+        yield path, value
+
+
+def test_dr_experiment_writes_summary_bag_and_report_equal_to_the_offline_run(tmp_path):
+    out = tmp_path / 'run'
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / 'paper_sim.yaml'), '--out', str(out), '--set', OVERRIDE]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert 'samples/s' in result.stdout and 'step 1' in result.stdout
+
+    # The summary from the topics equals the offline one, number for number.
+    scenario = load_scenario(ROOT / 'config' / 'paper_sim.yaml', [OVERRIDE])
+    record = run_scenario(scenario)
+    offline = json.loads(json.dumps(experiment_summary(
+        scenario.plant, scenario.supervisor, record.x_p, record.decisions)))
+    graph = json.loads((out / 'summary.json').read_text())
+    ours, theirs = dict(_numbers(graph)), dict(_numbers(offline))
+    assert ours.keys() == theirs.keys()
+    for path, value in theirs.items():
+        if isinstance(value, float) and math.isfinite(value):
+            assert ours[path] == pytest.approx(value, rel=1e-12, abs=0.0), path
+        else:
+            assert ours[path] == value, path
+    assert len(graph['steps']) == 1 and graph['steps'][0]['state'] == 'correcting'
+
+    # Every sample is in the bag, with the values the offline run measured.
+    run = read_run(out / 'bag')
+    assert contiguous_samples(run) == record.time.size == 16_000
+    assert np.array_equal(run.x_p[:16_000], record.x_p)
+    assert [(d.sample, d.state, d.gain) for d in run.decisions] == [
+        (d.sample, d.state, d.gain) for d in record.decisions]
+
+    # The report was made from the bag alone.
+    report = json.loads((out / 'report' / 'summary.json').read_text())
+    assert report['rms']['nominal_dr'] == pytest.approx(graph['rms']['nominal_dr'], rel=1e-12)
+    for name in ('summary.md', 'time_histories.png'):
+        assert (out / 'report' / name).stat().st_size > 0
+    assert (out / 'spectra.png').stat().st_size > 10_000
+
+
+def test_dr_experiment_refuses_a_bad_scenario_naming_the_field(tmp_path):
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / 'paper_sim.yaml'), '--out', str(tmp_path),
+               '--set', 'adaptation_supervisor.thresholds.settle_fraction=1.5']
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert 'adaptation_supervisor.thresholds.settle_fraction' in result.stderr
+    assert 'less than 1' in result.stderr
