@@ -1,0 +1,324 @@
+"""Latency of the rig link at 1 kHz: sample out -> command back, beside a bare UDP echo.
+
+Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time) for
+``--duration`` seconds after a warm-up, with one of two answerers:
+
+* ``echo``: a bare UDP echo in its own process answers every SamplePacket with a
+  CommandPacket at once (no ROS): the transport's own limit;
+* ``bridge``: ``hardware_bridge`` and the real ``dr_controller`` node (realtime mode,
+  the nominal pair of the reference) as two processes; the command answering sample k
+  is the controller's ``ActuationCommand`` for k, forwarded by the bridge.
+
+The emulator measures, for every sample k, the time from sending it to receiving the
+command that answers it (round trip: UDP, bridge, DDS, controller, DDS, bridge, UDP), and
+counts the samples whose command was not there at tick k + 1 (``missed``). The bridge's
+own sample-in -> command-out time comes from its diagnostics (per-second p50 / p99 /
+max). Variants: the bridge's ``io_mode`` (thread / guard / timer), the executor of the
+bridge and controller (events / single), and CPU pinning with ``taskset``.
+
+Run: .venv/bin/python bench/bench_rig_latency.py [--duration S] [--configs NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+SCENARIO = ROOT / 'config' / 'rig_emulated.yaml'
+NOMINAL_PAIR = (346.84, 0.070904)  # physics reference, section 5 [N/m, s]
+
+
+# -- the roles run in child processes -------------------------------------------------
+
+
+def _echo(listen_port: int, target_port: int) -> None:
+    """Answer every SamplePacket with a CommandPacket (u = 0) at once, until LAST."""
+    from dr_plant_sim.protocol import (
+        CommandPacket,
+        ProtocolError,
+        SampleFlag,
+        decode_sample,
+        encode_command,
+    )
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(('127.0.0.1', listen_port))
+    target = ('127.0.0.1', target_port)
+    heartbeat = 0
+    while True:
+        data = sock.recv(2048)
+        try:
+            packet = decode_sample(data)
+        except ProtocolError:
+            continue
+        heartbeat += 1
+        sock.sendto(encode_command(CommandPacket(packet.sequence, 0.0, heartbeat)), target)
+        if packet.flags & SampleFlag.LAST:
+            return
+
+
+def _ros_node(kind: str, executor: str, ros_args: list[str]) -> int:
+    """Run the bridge (as its ``main`` does) or the controller on ``executor``."""
+    from dr_controller.controller_node import ControllerNode
+    from dr_controller.node_runtime import run
+    from dr_plant_sim.hardware_bridge_node import _frozen_bridge
+
+    factory = _frozen_bridge if kind == 'bridge' else ControllerNode
+    return run(factory, ['--ros-args', *ros_args], executor=executor)
+
+
+# -- the configurations ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Config:
+    """One measured set-up."""
+
+    name: str
+    answerer: str  # echo | bridge
+    io_mode: str = 'thread'
+    executor: str = 'events'
+    #: taskset CPU lists of (emulator, bridge or echo, controller); '' = not pinned.
+    cpus: tuple[str, str, str] = ('', '', '')
+    spin: float = 200e-6
+    #: SCHED_FIFO: the emulator at priority 20, the bridge / echo and controller at 10.
+    realtime: bool = False
+
+
+CONFIGS = {c.name: c for c in (
+    Config('echo', 'echo'),
+    Config('echo-1core', 'echo', cpus=('0', '0', '')),
+    Config('thread', 'bridge', 'thread'),
+    # rclpy's EventsExecutor refuses guard conditions ('Guard conditions not supported').
+    Config('guard-single', 'bridge', 'guard', 'single'),
+    Config('timer', 'bridge', 'timer'),
+    Config('thread-single', 'bridge', 'thread', 'single'),
+    Config('thread-1core', 'bridge', 'thread', cpus=('0', '0', '0')),
+    Config('thread-ros1core', 'bridge', 'thread', cpus=('1', '0', '0')),
+    Config('thread-nospin', 'bridge', 'thread', spin=0.0),
+    Config('echo-rt', 'echo', realtime=True),
+    Config('thread-rt', 'bridge', 'thread', realtime=True),
+    Config('thread-1core-rt', 'bridge', 'thread', cpus=('0', '0', '0'), realtime=True),
+    Config('thread-ros1core-rt', 'bridge', 'thread', cpus=('1', '0', '0'), realtime=True),
+    Config('timer-rt', 'bridge', 'timer', realtime=True),
+)}
+DEFAULT = ('echo', 'echo-1core', 'thread', 'guard-single', 'timer', 'thread-single',
+           'thread-1core', 'thread-ros1core', 'echo-rt', 'thread-rt', 'thread-1core-rt',
+           'thread-ros1core-rt', 'timer-rt')
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', 0))
+        return int(sock.getsockname()[1])
+
+
+def _pinned(cpus: str, command: list[str], priority: int = 0) -> list[str]:
+    """``command`` under taskset (if cpus) and chrt -f (if priority)."""
+    if priority and shutil.which('chrt'):
+        command = ['chrt', '-f', str(priority), *command]
+    if cpus and shutil.which('taskset'):
+        command = ['taskset', '-c', cpus, *command]
+    return command
+
+
+class Diagnostics:
+    """Collects the bridge's per-second latency figures from ``diagnostics``."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('bench_rig_latency', context=self.context)
+        self.seconds: list[dict[str, str]] = []
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', self._on, 10)
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on(self, msg: Any) -> None:
+        for status in msg.status:
+            if 'rig link' in status.name:
+                self.seconds.append({kv.key: kv.value for kv in status.values})
+
+    def graph_ready(self) -> bool:
+        return (self.node.count_subscribers('displacements') >= 1
+                and self.node.count_publishers('actuation') >= 1)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.send_signal(2)
+        try:
+            process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def measure(config: Config, duration: float, warmup: float, work: Path,
+            diagnostics: Diagnostics) -> dict[str, Any]:
+    """Run one configuration; the emulator's summary plus the bridge's figures."""
+    bridge_port, target_port = _free_port(), _free_port()
+    summary_path = work / f'{config.name}.json'
+    me = [sys.executable, str(Path(__file__).resolve())]
+    children: list[subprocess.Popen[bytes]] = []
+    logs = []
+    try:
+        if config.answerer == 'echo':
+            children.append(subprocess.Popen(_pinned(config.cpus[1], [
+                *me, '--role', 'echo', '--ports', str(bridge_port), str(target_port)],
+                10 * config.realtime)))
+            time.sleep(0.3)
+            wait = []
+        else:
+            controller = [
+                '-p', 'sample_rate_hz:=1000.0', '-p', 'lockstep:=false',
+                '-p', f'gain:={NOMINAL_PAIR[0]}', '-p', f'delay:={NOMINAL_PAIR[1]}',
+                '-p', 'max_delay:=0.5', '-p', 'watchdog_timeout:=0.5']
+            bridge = [
+                '-p', f'listen_port:={bridge_port}', '-p', f'target_port:={target_port}',
+                '-p', f'io_mode:={config.io_mode}', '-p', 'sample_rate_hz:=1000.0',
+                '-p', 'expected_subscribers:=1', '-p', 'exit_when_done:=true']
+            for role, args, cpus in (('controller', controller, config.cpus[2]),
+                                     ('bridge', bridge, config.cpus[1])):
+                log = (work / f'{config.name}-{role}.log').open('wb')
+                logs.append(log)
+                if role == 'controller' and config.executor == 'events':
+                    # The real node as it is installed (its main uses the EventsExecutor).
+                    command = [str(BIN / 'dr_controller'), '--ros-args', *args]
+                else:
+                    command = [*me, '--role', role, '--executor', config.executor, '--',
+                               *args]
+                children.append(subprocess.Popen(
+                    _pinned(cpus, command, 10 * config.realtime), stdout=log,
+                    stderr=subprocess.STDOUT))
+            end = time.monotonic() + 60
+            while not diagnostics.graph_ready() and time.monotonic() < end:
+                diagnostics.spin(0.1)
+            wait = ['--wait-for-bridge', '60']
+        diagnostics.seconds.clear()
+        emulator = subprocess.Popen(_pinned(config.cpus[0], [
+            str(BIN / 'dr-rig-emulator'), str(SCENARIO), '--port', str(target_port),
+            '--bridge-port', str(bridge_port), '--duration', str(duration + warmup),
+            '--warmup', str(warmup), '--spin', str(config.spin), '--summary',
+            str(summary_path), '--priority', str(20 * config.realtime), *wait]),
+            stdout=subprocess.DEVNULL)
+        children.append(emulator)
+        while emulator.poll() is None:
+            diagnostics.spin(0.1)
+        diagnostics.spin(1.2)
+    finally:
+        for child in reversed(children):
+            _stop(child)
+        for log in logs:
+            log.close()
+    result = json.loads(summary_path.read_text())
+    if not result['round_trip_us'].get('count'):
+        msg = f'no answer to any sample (logs in {work})'
+        raise ValueError(msg)
+    seconds = diagnostics.seconds[1 + round(warmup):]  # leave out the warm-up
+    figures = [(float(s['latency_p50_us']), float(s['latency_p99_us']),
+                float(s['latency_max_us'])) for s in seconds if s.get('latency_p50_us', 'nan')
+               != 'nan']
+    if figures:
+        result['bridge_us'] = {'p50_median': sorted(f[0] for f in figures)[len(figures) // 2],
+                               'p99_worst_second': max(f[1] for f in figures),
+                               'max': max(f[2] for f in figures)}
+    return result
+
+
+def _print_row(config: Config, r: dict[str, Any]) -> None:
+    rt, tick = r['round_trip_us'], r['tick_lateness_us']
+    bridge = r.get('bridge_us')
+    bridge_text = (f'{bridge["p50_median"]:6.0f} {bridge["p99_worst_second"]:6.0f} '
+                   f'{bridge["max"]:7.0f}' if bridge else f'{"-":>6} {"-":>6} {"-":>7}')
+    print(f'{config.name:16s} {rt["p50"]:6.0f} {rt["p99"]:6.0f} {rt["p999"]:7.0f} '
+          f'{rt["max"]:7.0f} {100 * r["missed_fraction"]:7.3f} '
+          f'{100 * r["missed_link_fraction"]:7.3f} {bridge_text} '
+          f'{tick["p99"]:6.0f} {tick["max"]:7.0f} {r["counters"]["overruns"]:5d}', flush=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='measured seconds per configuration (after the warm-up)')
+    parser.add_argument('--warmup', type=float, default=2.0, help='seconds left out')
+    parser.add_argument('--configs', nargs='+', default=list(DEFAULT),
+                        choices=sorted(CONFIGS), help='configurations to run')
+    parser.add_argument('--json', type=Path, default=None, help='write all results here')
+    parser.add_argument('--role', choices=('echo', 'bridge', 'controller'),
+                        help=argparse.SUPPRESS)
+    parser.add_argument('--ports', type=int, nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument('--executor', default='events', help=argparse.SUPPRESS)
+    parser.add_argument('ros_args', nargs='*', help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.role == 'echo':
+        _echo(*args.ports)
+        return 0
+    if args.role:
+        return _ros_node(args.role, args.executor, args.ros_args)
+
+    os.environ['ROS_DOMAIN_ID'] = str(random.randint(1, 101))
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    load = os.getloadavg()
+    print(f'rig link at 1 kHz, {args.duration:g} s per configuration after {args.warmup:g} s '
+          f'of warm-up; {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} '
+          f'{load[2]:.2f}; ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}')
+    print('round trip = emulator sends sample k -> receives the command answering k [us]; '
+          'missed = command not there at tick k+1 [%]; link = of those, the ones whose '
+          'answerer had >= T/2 [%]; bridge = its sample-in -> '
+          'command-out [us]; tick = emulator wake-up lateness [us]')
+    print(f'{"config":16s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
+          f'{"link%":>7} '
+          f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5}')
+    results = {}
+    diagnostics = Diagnostics()
+    try:
+        with tempfile.TemporaryDirectory(prefix='bench_rig_') as tmp:
+            for name in args.configs:
+                config = CONFIGS[name]
+                try:
+                    results[name] = measure(config, args.duration, args.warmup, Path(tmp),
+                                            diagnostics)
+                except (OSError, ValueError, KeyError) as err:
+                    print(f'{name:16s} failed: {err}', flush=True)
+                    continue
+                _print_row(config, results[name])
+    finally:
+        diagnostics.close()
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
