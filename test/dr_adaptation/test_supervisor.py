@@ -225,3 +225,25 @@ def test_a_refused_pair_is_held_and_reported():
     assert sup.next_event_sample == step.next_event_sample  # the schedule goes on
     with pytest.raises(ValueError, match='only one that changed'):
         sup.refuse(held, 'twice')
+
+
+def test_noise_floor_is_checked_before_the_steady_state():
+    # A residual of pure noise never passes (30), but it is below the floor (32).
+    sup = Supervisor(config(thresholds={'lower': 1e-5}))
+    drive(sup, 14_000)
+    rng = np.random.default_rng(3)
+    k = sup.next_event_sample
+    while k < 14_999:
+        n = min(sup.history_length, k + 1)
+        sup.on_event(k, 1e-6 * rng.standard_normal(n), 1e-3 * rng.standard_normal(n))
+        k = sup.next_event_sample
+    n = min(sup.history_length, k + 1)
+    held = sup.on_event(k, 1e-6 * rng.standard_normal(n), 1e-3 * rng.standard_normal(n))
+    assert held.kind is EventKind.CORRECTION and held.state is State.HOLDING_NOISE_FLOOR
+    while True:  # the next attempt is T_c later, not one period as when waiting for (30)
+        k = sup.next_event_sample
+        n = min(sup.history_length, k + 1)
+        later = sup.on_event(k, 1e-6 * rng.standard_normal(n), 1e-3 * rng.standard_normal(n))
+        if later.kind is EventKind.CORRECTION:
+            break
+    assert later.sample == held.sample + 5000

@@ -14,9 +14,15 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import yaml
 from dr_controller.config import ControllerConfig
-from dr_controller.parameters import ParameterError, flatten, unflatten, validate
+from dr_controller.parameters import (
+    ROS_STANDARD_PARAMETERS,
+    ParameterError,
+    read_parameter_file,
+    section_parameters,
+    validate,
+)
+from dr_controller.parameters import apply_overrides as parameter_overrides
 from dr_plant_sim.config import PlantSimConfig
 
 from .config import SupervisorConfig
@@ -25,8 +31,6 @@ PLANT_NODE = 'plant_sim'
 CONTROLLER_NODE = 'dr_controller'
 SUPERVISOR_NODE = 'adaptation_supervisor'
 NODES = (PLANT_NODE, CONTROLLER_NODE, SUPERVISOR_NODE)
-#: Parameters every rclpy node has; allowed in a scenario, not part of the models.
-ROS_STANDARD_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
 class ScenarioError(ValueError):
@@ -45,19 +49,10 @@ class Scenario(NamedTuple):
 
 def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
     """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own)."""
-    merged: dict[str, Any] = {}
-    for key in ('/**', node, f'/{node}'):
-        section = document.get(key)
-        if section is None:
-            continue
-        if not isinstance(section, Mapping) or not isinstance(
-                section.get('ros__parameters', {}), Mapping):
-            msg = f'{key}: expected a mapping with a ros__parameters mapping'
-            raise ScenarioError(msg)
-        merged.update(flatten(section.get('ros__parameters', {})))
-    for name in ROS_STANDARD_PARAMETERS:
-        merged.pop(name, None)
-    return unflatten(merged)
+    try:
+        return section_parameters(document, node)
+    except ParameterError as err:
+        raise ScenarioError(str(err)) from None
 
 
 def scenario_from_document(document: Mapping[str, Any], source: str = '<document>') -> Scenario:
@@ -97,16 +92,10 @@ def scenario_from_document(document: Mapping[str, Any], source: str = '<document
 
 def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
     """Read and validate a scenario file, with ``node.dotted.name=value`` overrides."""
-    path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except OSError as err:
-        msg = f'{path}: cannot read the scenario ({err.strerror})'
-        raise ScenarioError(msg) from err
-    except yaml.YAMLError as err:
-        msg = f'{path}: not valid YAML ({err})'
-        raise ScenarioError(msg) from err
-    document = apply_overrides(document or {}, overrides)
+        document = apply_overrides(read_parameter_file(path), overrides)
+    except ParameterError as err:
+        raise ScenarioError(str(err)) from None
     return scenario_from_document(document, str(path))
 
 
@@ -115,16 +104,7 @@ def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str]) -> di
 
     The value is parsed as YAML (``1e-6``, ``true``, ``[1, 2]``, ``recursive``).
     """
-    result = copy.deepcopy(dict(document))
-    for item in overrides:
-        name, sep, text = item.partition('=')
-        node, dot, dotted = name.strip().partition('.')
-        if not sep or not dot or node not in NODES or not dotted:
-            msg = (f'override {item!r}: expected NODE.name=value with NODE one of '
-                   f'{list(NODES)}')
-            raise ScenarioError(msg)
-        section = result.setdefault(node, {}).setdefault('ros__parameters', {})
-        flat = flatten(section)
-        flat[dotted] = yaml.safe_load(text)
-        result[node]['ros__parameters'] = unflatten(flat)
-    return result
+    try:
+        return parameter_overrides(document, overrides, NODES)
+    except ParameterError as err:
+        raise ScenarioError(str(err)) from None

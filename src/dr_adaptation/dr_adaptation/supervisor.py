@@ -298,9 +298,18 @@ class Supervisor:
                 return self._finish(sample, kind, State.INOPERABLE, failure,
                                     rms_p=rms(xp), rms_a=rms(xa))
         rms_p, rms_a = self._windows(xp, xa)
+        thresholds = config.thresholds
+        # The noise floor (32) first: below it there is nothing to correct, and the
+        # steady-state measure (30) of a noisy residual is large by the noise alone
+        # (about sqrt(2) noise / RMS), so (30) would wait for ever.
+        if rms_p < thresholds.lower:
+            self._correction_sample = sample + self._interval_samples()
+            return self._finish(
+                sample, kind, State.HOLDING_NOISE_FLOOR,
+                f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)',
+                rms_p=rms_p, rms_a=rms_a)
         period = self._period_samples()
         mismatch = cycle_mismatch(xp[-(2 * math.ceil(period) + 2):], period)
-        thresholds = config.thresholds
         if not mismatch <= thresholds.steady_state:
             self._correction_sample = sample + max(1, round(period))
             return self._finish(
@@ -308,11 +317,6 @@ class Supervisor:
                 f'not in steady state: cycle mismatch {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
         self._correction_sample = sample + self._interval_samples()
-        if rms_p < thresholds.lower:
-            return self._finish(
-                sample, kind, State.HOLDING_NOISE_FLOOR,
-                f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)',
-                rms_p=rms_p, rms_a=rms_a)
         if not rms_p <= thresholds.upper * rms_a:
             return self._finish(
                 sample, kind, State.HOLDING,

@@ -8,7 +8,9 @@ message that names each dotted field, what is allowed, and what was given.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import copy
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, ValidationError
@@ -78,3 +80,73 @@ def validate(model: type[ModelT], values: Mapping[str, Any], prefix: str = '') -
         return model.model_validate(dict(values))
     except ValidationError as err:
         raise ParameterError(describe_validation_error(err, prefix)) from None
+
+
+#: Parameters every rclpy node has; allowed in a parameter file, not part of the models.
+ROS_STANDARD_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def read_parameter_file(path: str | Path) -> dict[str, Any]:
+    """Parse a ROS 2 parameter file (YAML); :class:`ParameterError` if it cannot be read."""
+    import yaml
+
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except OSError as err:
+        msg = f'{path}: cannot read the parameter file ({err.strerror})'
+        raise ParameterError(msg) from err
+    except yaml.YAMLError as err:
+        msg = f'{path}: not valid YAML ({err})'
+        raise ParameterError(msg) from err
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        msg = f'{path}: a parameter file must be a mapping of node names to ros__parameters'
+        raise ParameterError(msg)
+    return document
+
+
+def section_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
+    """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own).
+
+    A leading ``/`` and the ``/**`` wildcard section are understood, as by
+    ``--params-file``; the standard parameters every node has are left out.
+    """
+    merged: dict[str, Any] = {}
+    for key in ('/**', node, f'/{node}'):
+        section = document.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, Mapping) or not isinstance(
+                section.get('ros__parameters', {}), Mapping):
+            msg = f'{key}: expected a mapping with a ros__parameters mapping'
+            raise ParameterError(msg)
+        merged.update(flatten(section.get('ros__parameters', {})))
+    for name in ROS_STANDARD_PARAMETERS:
+        merged.pop(name, None)
+    return unflatten(merged)
+
+
+def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str],
+                    nodes: Iterable[str]) -> dict[str, Any]:
+    """A copy of ``document`` with ``NODE.dotted.name=value`` items set.
+
+    The value is parsed as YAML (``1e-6``, ``true``, ``[1, 2]``, ``recursive``); NODE
+    must be one of ``nodes``.
+    """
+    import yaml
+
+    known = list(nodes)
+    result = copy.deepcopy(dict(document))
+    for item in overrides:
+        name, sep, text = item.partition('=')
+        node, dot, dotted = name.strip().partition('.')
+        if not sep or not dot or node not in known or not dotted:
+            msg = f'override {item!r}: expected NODE.name=value with NODE one of {known}'
+            raise ParameterError(msg)
+        section = result.setdefault(node, {}).setdefault('ros__parameters', {})
+        flat = flatten(section)
+        flat[dotted] = yaml.safe_load(text)
+        result[node]['ros__parameters'] = unflatten(flat)
+    return result

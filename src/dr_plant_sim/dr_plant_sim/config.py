@@ -12,6 +12,8 @@ dotted field and the allowed range.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -174,3 +176,24 @@ class PlantSimConfig(Frozen):
     def n_samples(self) -> int:
         """Number of samples in ``duration`` (k = 0 .. n_samples - 1)."""
         return int(round(self.duration * self.sample_rate_hz))
+
+
+def load_plant_config(path: str | Path, overrides: Iterable[str] = ()) -> PlantSimConfig:
+    """The ``plant_sim`` section of a scenario file, validated (for plant-side tools).
+
+    ``overrides`` are ``plant_sim.dotted.name=value`` items. Raises
+    :class:`dr_controller.parameters.ParameterError` naming the field.
+    """
+    from dr_controller.parameters import (
+        ParameterError,
+        apply_overrides,
+        read_parameter_file,
+        section_parameters,
+        validate,
+    )
+
+    document = apply_overrides(read_parameter_file(path), overrides, ['plant_sim'])
+    try:
+        return validate(PlantSimConfig, section_parameters(document, 'plant_sim'), 'plant_sim.')
+    except ParameterError as err:
+        raise ParameterError(f'{path}: {err}') from None

@@ -502,17 +502,17 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """``dr-rig-emulator``: exit 0 when the run finished, 130 when interrupted."""
     args = _parser().parse_args(argv)
-    from dr_adaptation.scenario import ScenarioError, load_scenario
+    from .config import load_plant_config
 
     try:
-        scenario = load_scenario(args.scenario, args.set)
+        plant = load_plant_config(args.scenario, args.set)
         options = EmulatorOptions(port=args.port, bridge_port=args.bridge_port,
                                   watchdog=args.watchdog, spin=args.spin,
                                   duration=args.duration,
                                   wait_for_bridge=args.wait_for_bridge,
                                   warmup=args.warmup)
-        emulator = RigEmulator(scenario.plant, options)
-    except (ScenarioError, ValueError, OSError) as err:
+        emulator = RigEmulator(plant, options)
+    except (ValueError, OSError) as err:
         print(f'dr-rig-emulator: error: {err}', file=sys.stderr, flush=True)
         return 2
 
