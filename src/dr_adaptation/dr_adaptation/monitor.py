@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from dr_controller.node_runtime import wall_timer
 from dr_controller.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
@@ -56,14 +57,23 @@ class ExperimentMonitor(Node):
         self._progress = progress
         frequency = scenario.supervisor.nominal.frequency_hz or plant.excitation.frequency_hz
         self._window = max(1, round(SUMMARY_CYCLES * self.rate / frequency))
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
-                                 raw=True)
-        self.create_subscription(ActuationCommand, ACTUATION, self._on_command, SAMPLE_QOS,
-                                 raw=True)
-        self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
-                                 STATUS_QOS)
+        # The plant starts when enough readers of displacements are matched; this node
+        # subscribes to them only once its commands and statuses are matched too, so
+        # it cannot be counted ready and still miss the first commands.
+        self._commands = self.create_subscription(ActuationCommand, ACTUATION,
+                                                  self._on_command, SAMPLE_QOS, raw=True)
+        self._statuses = self.create_subscription(AdaptationStatus, ADAPTATION_STATUS,
+                                                  self._on_status, STATUS_QOS)
+        self._gate = wall_timer(self, 0.02, self._subscribe_samples_when_matched)
         if progress is not None:
             self.create_timer(1.0, self._report)
+
+    def _subscribe_samples_when_matched(self) -> None:
+        if self._commands.get_publisher_count() < 1 or self._statuses.get_publisher_count() < 1:
+            return
+        self._gate.cancel()
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+                                 raw=True)
 
     def _on_sample(self, data: bytes) -> None:
         msg = decode_displacement(data)

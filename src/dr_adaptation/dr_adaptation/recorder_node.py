@@ -72,6 +72,8 @@ SUBSCRIPTIONS = {
     CLOCK: (ClockMsg, RECORD_CLOCK_QOS),
     PARAMETER_EVENTS: (ParameterEvent, qos_profile_parameter_events),
 }
+#: The recorder subscribes to displacements at the latest this long after it started [s].
+GATE_TIMEOUT_S = 10.0
 #: On SIGINT / SIGTERM, keep writing until no message came for this long [s]...
 DRAIN_QUIET_S = 0.2
 #: ...but at most this long [s].
@@ -152,19 +154,39 @@ class RecorderNode(Node):
         self._last_message_wall = time.monotonic()
         self._failed: str | None = None
         self._closed = False
-        for graph, (msg_type, qos) in SUBSCRIPTIONS.items():
-            name = self._names[graph]
-            stamped = TOPICS[graph].stamped
-            self.create_subscription(
-                msg_type, graph,
-                lambda data, n=name, s=stamped, g=graph: self._on_message(  # type: ignore[misc]
-                    n, s, g, data),
-                qos, raw=True)
+        # displacements last: a lockstep plant starts when its readers are matched, so
+        # the recorder subscribes to them only once the commands and statuses are
+        # matched as well (or after GATE_TIMEOUT_S, to record a graph without them).
+        self._recorded: dict[str, Any] = {}
+        for graph in SUBSCRIPTIONS:
+            if graph != DISPLACEMENTS:
+                self._subscribe(graph)
+        self._gate_opened = time.monotonic() + GATE_TIMEOUT_S
+        self._gate = self.create_timer(0.02, self._subscribe_samples_when_matched,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
         period = min(0.05, self.flush_period / 4)
         self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'recording {", ".join(self._names.values())} to {self.writer.path} '
             f'({storage}, flush every {self.flush_period:g} s)')
+
+    def _subscribe(self, graph: str) -> None:
+        msg_type, qos = SUBSCRIPTIONS[graph]
+        name = self._names[graph]
+        stamped = TOPICS[graph].stamped
+        self._recorded[graph] = self.create_subscription(
+            msg_type, graph,
+            lambda data, n=name, s=stamped, g=graph: self._on_message(  # type: ignore[misc]
+                n, s, g, data),
+            qos, raw=True)
+
+    def _subscribe_samples_when_matched(self) -> None:
+        matched = all(self._recorded[graph].get_publisher_count() >= 1
+                      for graph in (ACTUATION, ADAPTATION_STATUS) if graph in self._recorded)
+        if not matched and time.monotonic() < self._gate_opened:
+            return
+        self._gate.cancel()
+        self._subscribe(DISPLACEMENTS)
 
     # ------------------------------------------------------------------ data
     def _on_message(self, name: str, stamped: bool, graph: str, data: bytes) -> None:

@@ -63,9 +63,10 @@ class PlantSimNode(Node):
         self._publisher = self.create_publisher(
             DisplacementSample, DISPLACEMENTS, SAMPLE_QOS if lockstep else REALTIME_QOS)
         self._clock_publisher = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
-        self.create_subscription(ActuationCommand, ACTUATION,
-                                 self._on_command_lockstep if lockstep else
-                                 self._on_command_realtime, SAMPLE_QOS, raw=True)
+        self._command_subscription = self.create_subscription(
+            ActuationCommand, ACTUATION,
+            self._on_command_lockstep if lockstep else self._on_command_realtime, SAMPLE_QOS,
+            raw=True)
         self._commands: dict[int, float] = {}
         self._started = False
         self._created = time.monotonic()
@@ -104,9 +105,10 @@ class PlantSimNode(Node):
         self._clock_publisher.publish(clock)
 
     def _peers_ready(self) -> bool:
+        # Both directions matched: our samples reach the readers, their commands reach us.
         return (self._publisher.get_subscription_count()
                 >= self.config.lockstep.expected_subscribers
-                and self.count_publishers(ACTUATION) >= 1)
+                and self._command_subscription.get_publisher_count() >= 1)
 
     # ---------------------------------------------------------------- lockstep
     def _lockstep_watch(self) -> None:
