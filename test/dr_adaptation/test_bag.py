@@ -131,7 +131,7 @@ def test_metadata_is_rosbag2_version_9(written) -> None:  # noqa: ANN001
     assert samples['type_description_hash'] == bag.type_hash(bag.DISPLACEMENT_TYPE)
     # Version 9: a YAML sequence of profiles with the enum names (not a string).
     (profile,) = samples['offered_qos_profiles']
-    assert profile['history'] == 'keep_last' and profile['depth'] == 10_000
+    assert profile['history'] == 'keep_last' and profile['depth'] == bag.SAMPLE_QOS.depth
     assert profile['reliability'] == 'reliable' and profile['durability'] == 'volatile'
     assert by_name['/adaptation_status']['offered_qos_profiles'][0]['durability'] == \
         'transient_local'
