@@ -96,14 +96,19 @@ def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.
 
 
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None,
-        executor: str = 'events') -> int:
-    """``main()`` of a node: init, build, spin, clean up; exit code 2 on bad parameters."""
+        executor: str = 'events',
+        setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
+    """``main()`` of a node: init, build, spin, clean up.
+
+    Exit codes: what the node asked for (:func:`request_exit`), 2 if building it raised
+    one of ``setup_errors`` (bad parameters, an unusable input), 130 on Ctrl-C.
+    """
     rclpy.init(args=args)
     node = None
     try:
         try:
             node = factory()
-        except ParameterError as err:
+        except setup_errors as err:
             print(f'error: {err}', file=sys.stderr, flush=True)
             return 2
         return spin_until_finished(make_executor(executor), [node])

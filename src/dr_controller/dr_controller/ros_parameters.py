@@ -61,7 +61,8 @@ def _bounds(info: FieldInfo) -> tuple[float, float]:
     return low, high
 
 
-def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool) -> ParameterDescriptor:
+def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool,
+                description: str = '') -> ParameterDescriptor:
     descriptor = ParameterDescriptor(name=name, type=kind, read_only=read_only)
     low, high = _bounds(info)
     annotation = info.annotation
@@ -77,6 +78,8 @@ def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool) -> Param
         descriptor.integer_range = [IntegerRange(
             from_value=int(low) if math.isfinite(low) else -(2**63),
             to_value=int(high) if math.isfinite(high) else 2**63 - 1, step=1)]
+    if description:
+        descriptor.description = f'{description}; {descriptor.description}'.rstrip('; ')
     return descriptor
 
 
@@ -86,7 +89,7 @@ def model_defaults(model: type[BaseModel]) -> dict[str, Any]:
 
 
 def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] = (),
-                  prefix: str = '') -> ModelT:
+                  prefix: str = '', descriptions: Mapping[str, str] | None = None) -> ModelT:
     """Declare every field of ``model`` on ``node`` and return the validated values.
 
     Values come from the node's overrides (``--params-file``, ``-p``), else the model's
@@ -102,7 +105,8 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
     for name, info in _leaves(model):
         default = defaults[name]
         kind = _TYPES[type(default)]
-        descriptor = _descriptor(name, info, kind, name in frozen)
+        descriptor = _descriptor(name, info, kind, name in frozen,
+                                 (descriptions or {}).get(name, info.description or ''))
         try:
             if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
                 descriptor.dynamic_typing = True  # an empty YAML list arrives unset
@@ -118,9 +122,10 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
 def node_values(node: Node, model: type[BaseModel], prefix: str = '') -> dict[str, Any]:
     """The node's current values of ``model``'s parameters, by dotted name."""
     values: dict[str, Any] = {}
+    defaults = model_defaults(model)
     for name, _ in _leaves(model):
         value = node.get_parameter(prefix + name).value
-        if isinstance(model_defaults(model)[name], list):
+        if isinstance(defaults[name], list):
             value = [] if value is None else [float(v) for v in value]
         values[name] = value
     return values

@@ -28,15 +28,14 @@ The timers run on the steady clock, never on sim time.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import rclpy
 from builtin_interfaces.msg import Time
-from dr_controller.node_runtime import make_executor, request_exit, spin_until_finished
+from dr_controller.node_runtime import request_exit, run
+from dr_controller.parameters import ParameterError
 from dr_controller.topics import (
     ADAPTATION_STATUS,
     CLOCK,
@@ -275,21 +274,7 @@ class BagPlayerNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_plant_sim bag_player``; exit 2 on an unplayable bag."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = BagPlayerNode()
-        except BagPlayerError as err:
-            print(f'error: {err}', file=sys.stderr, flush=True)
-            return 2
-        return spin_until_finished(make_executor('events'), [node])
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run(BagPlayerNode, args, setup_errors=(BagPlayerError, ParameterError))
 
 
 if __name__ == '__main__':

@@ -43,21 +43,17 @@ from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
-import annotated_types
 from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
     DiagnosticArray,
     DiagnosticStatus,
     KeyValue,
 )
 from dr_controller.node_runtime import request_exit, run
-from dr_controller.parameters import ParameterError, validate
+from dr_controller.parameters import ParameterError
+from dr_controller.ros_parameters import check_update, declare_model
 from dr_controller.topics import ACTUATION, DISPLACEMENTS, REALTIME_QOS, SAMPLE_QOS
 from dr_controller.wire import WireError, decode_actuation, encode_displacement
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
     SetParametersResult,
 )
 from rclpy.node import Node
@@ -82,28 +78,6 @@ from .rig_link import (
 )
 
 DIAGNOSTICS = 'diagnostics'
-_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
-
-
-def _descriptor(name: str, default: object) -> ParameterDescriptor:
-    kind = _TYPES[type(default)]
-    descriptor = ParameterDescriptor(name=name, type=kind, read_only=name in READ_ONLY,
-                                     description=PARAMETER_DESCRIPTIONS[name])
-    low, high = -math.inf, math.inf
-    for item in HardwareBridgeConfig.model_fields[name].metadata:
-        if isinstance(item, (annotated_types.Gt, annotated_types.Ge)):
-            low = float(getattr(item, 'gt', getattr(item, 'ge', low)))
-        if isinstance(item, (annotated_types.Lt, annotated_types.Le)):
-            high = float(getattr(item, 'lt', getattr(item, 'le', high)))
-    if kind == ParameterType.PARAMETER_DOUBLE and math.isfinite(low):
-        descriptor.floating_point_range = [FloatingPointRange(
-            from_value=low, to_value=high if math.isfinite(high) else 1.0e300, step=0.0)]
-    elif kind == ParameterType.PARAMETER_INTEGER and math.isfinite(low):
-        descriptor.integer_range = [IntegerRange(
-            from_value=int(low), to_value=int(high) if math.isfinite(high) else 2**63 - 1,
-            step=1)]
-    return descriptor
 
 
 class HardwareBridge(Node):
@@ -111,11 +85,8 @@ class HardwareBridge(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('hardware_bridge', **kwargs)
-        defaults = HardwareBridgeConfig().model_dump()
-        for name, default in defaults.items():
-            self.declare_parameter(name, default, _descriptor(name, default))
-        values = {name: self.get_parameter(name).value for name in defaults}
-        self.config = validate(HardwareBridgeConfig, values, f'{self.get_name()}.')
+        self.config = declare_model(self, HardwareBridgeConfig, read_only=READ_ONLY,
+                                    descriptions=PARAMETER_DESCRIPTIONS)
         self.add_on_set_parameters_callback(self._on_set)
         config = self.config
         self.tracker = SampleTracker(round(1.0e9 * config.sample_period))
@@ -180,14 +151,9 @@ class HardwareBridge(Node):
     # -- parameters -----------------------------------------------------------------
 
     def _on_set(self, parameters: Sequence[Parameter]) -> SetParametersResult:
-        values = self.config.model_dump()
-        for parameter in parameters:
-            if parameter.name in values:
-                values[parameter.name] = parameter.value
-        try:
-            updated = validate(HardwareBridgeConfig, values, f'{self.get_name()}.')
-        except ParameterError as err:
-            return SetParametersResult(successful=False, reason=str(err))
+        result, updated = check_update(self, HardwareBridgeConfig, parameters)
+        if updated is None:
+            return result
         self.config = updated  # only dynamic fields can differ (the rest are read-only)
         self.tracker.period_ns = round(1.0e9 * updated.sample_period)
         if updated.target_port:
