@@ -83,3 +83,31 @@ def test_dr_experiment_refuses_a_bad_scenario_naming_the_field(tmp_path):
     assert result.returncode == 2
     assert 'adaptation_supervisor.thresholds.settle_fraction' in result.stderr
     assert 'less than 1' in result.stderr
+
+
+def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
+    # Wall-clock time: 7 s of the rig scenario, through hardware_bridge and the UDP path
+    # to dr-rig-emulator, recorded. Timing figures depend on the machine's load; this
+    # checks that the path works end to end, not the latency targets (bench/).
+    out = tmp_path / 'rig'
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / 'rig_emulated.yaml'), '--plant', 'rig', '--emulator',
+               '--rig-ports', '47310', '47311', '--out', str(out),
+               '--set', 'plant_sim.duration=7.0', '--no-plots']
+    result = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    emulator = json.loads((out / 'rig_emulator.json').read_text())
+    assert emulator['finished'] and emulator['samples'] == 7000
+    summary = json.loads((out / 'summary.json').read_text())
+    # The nominal DR from 5 s; the passive RMS is the reference's 2.15e-4 m plus noise.
+    assert summary['rms']['passive'] == pytest.approx(2.15e-4, rel=0.05)
+    run = read_run(out / 'bag')
+    assert run.x_p.size >= 0.9 * 7000  # UDP on a loaded machine may lose a few
+    assert any(d.kind.value == 'dr_on' for d in run.decisions)
+
+
+def test_dr_experiment_refuses_a_lockstep_scenario_on_a_rig(tmp_path):
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / 'paper_sim.yaml'), '--plant', 'rig', '--out', str(tmp_path)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "needs 'realtime'" in result.stderr

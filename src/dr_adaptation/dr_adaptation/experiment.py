@@ -82,6 +82,15 @@ def write_parameter_file(document: dict[str, Any], path: Path) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class RigSettings:
+    """Where the rig is: the bridge's UDP ports, and whether to start an emulator."""
+
+    listen_port: int = 47000  #: the bridge receives sample packets here
+    target_port: int = 47001  #: the target receives command packets here
+    start_emulator: bool = False  #: also start dr-rig-emulator with the scenario
+
+
 def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
     """A ROS domain in 1..101 where no other node is seen, for an isolated run.
 
@@ -143,7 +152,8 @@ def _stop(process: subprocess.Popen[bytes], grace: float = 5.0) -> int | None:
 def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                    progress: Callable[[Progress], None] | None = None,
                    domain_id: int | None = None, timeout: float | None = None,
-                   executor: str = 'events', bag: Path | None = None) -> ExperimentResult:
+                   executor: str = 'events', bag: Path | None = None,
+                   rig: RigSettings | None = None) -> ExperimentResult:
     """Run ``scenario`` through the node graph; see the module docstring.
 
     Parameters
@@ -161,6 +171,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     bag : Path, optional
         Record every topic into this rosbag2 directory with the ``recorder`` node (as a
         process of its own, or in this process with ``in_process``).
+    rig : RigSettings, optional
+        Run against a rig on wall-clock time: ``hardware_bridge`` instead of
+        ``plant_sim``, talking to a target (or to ``dr-rig-emulator``, started too with
+        ``rig.start_emulator``); the scenario's plant must be in ``realtime`` mode.
     timeout : float, optional
         Give up after this many seconds of wall time (default: generous, from the
         scenario's duration).
@@ -200,7 +214,8 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
             nodes.extend(_in_process_nodes(context))
         else:
             (out / 'logs').mkdir(exist_ok=True)
-            graph = list(NODES)
+            graph = list(NODES) if rig is None else [*NODES[:2], ('dr_plant_sim',
+                                                                 'hardware_bridge')]
             if recorder_parameters is not None:
                 graph.insert(0, ('dr_adaptation', 'recorder'))
             for package, name in graph:
@@ -211,13 +226,29 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                     for key, value in (recorder_parameters or {}).items():
                         text = str(value).lower() if isinstance(value, bool) else str(value)
                         arguments += ['-p', f'{key}:={text}']
+                elif name == 'hardware_bridge' and rig is not None:
+                    arguments = ['--ros-args', '-p', f'listen_port:={rig.listen_port}',
+                                 '-p', f'target_port:={rig.target_port}',
+                                 '-p', f'sample_rate_hz:={scenario.plant.sample_rate_hz}',
+                                 '-p', f'expected_subscribers:={2 + monitors}',
+                                 '-p', 'exit_when_done:=true']
                 else:
-                    arguments = ros_args + ([] if name == 'plant_sim'
-                                            else ['-p', 'use_sim_time:=true'])
+                    on_sim_time = rig is None and name != 'plant_sim'
+                    arguments = ros_args + (['-p', 'use_sim_time:=true'] if on_sim_time
+                                            else [])
                 processes[name] = subprocess.Popen(
                     [_executable(package, name), *arguments], env=env,
                     stdout=log_files[name], stderr=subprocess.STDOUT)
-        _spin(context, nodes, monitor, processes, logs, started + timeout, executor)
+        if rig is not None and rig.start_emulator:
+            logs['dr-rig-emulator'] = out / 'logs' / 'dr-rig-emulator.log'
+            log_files['dr-rig-emulator'] = logs['dr-rig-emulator'].open('wb')
+            processes['dr-rig-emulator'] = subprocess.Popen(
+                [_executable('dr_plant_sim', 'dr-rig-emulator'), str(params),
+                 '--port', str(rig.target_port), '--bridge-port', str(rig.listen_port),
+                 '--wait-for-bridge', '60', '--summary', str(out / 'rig_emulator.json')],
+                env=env, stdout=log_files['dr-rig-emulator'], stderr=subprocess.STDOUT)
+        _spin(context, nodes, monitor, processes, logs, started + timeout, executor,
+              every_sample=rig is None)
         record = monitor.record()
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
                                 domain, logs)
@@ -261,8 +292,13 @@ def _in_process_nodes(context: Any) -> list[Any]:
 
 def _spin(context: Any, nodes: list[Any], monitor: Any,
           processes: dict[str, subprocess.Popen[bytes]], logs: dict[str, Path],
-          deadline: float, executor_kind: str) -> None:
-    """Spin the monitor (and in-process nodes) until the run is complete."""
+          deadline: float, executor_kind: str, every_sample: bool = True) -> None:
+    """Spin the monitor (and in-process nodes) until the run is complete.
+
+    In lockstep every sample and command must arrive; on a rig (``every_sample``
+    False) the run is complete when the plant side has finished and the topics are
+    quiet, whatever UDP lost on the way (the monitor counts it).
+    """
     from dr_controller.node_runtime import exit_request, make_executor, request_exit, watch_exit
     from rclpy.clock import Clock, ClockType
 
@@ -285,14 +321,16 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
             code = process.poll()
             if code is None:
                 continue
-            if name in ('plant_sim', 'recorder') and code == 0:
+            if name in ('plant_sim', 'hardware_bridge', 'dr-rig-emulator',
+                        'recorder') and code == 0:
                 if not plant_done_at:
                     plant_done_at.append(now)
                 continue
             request_exit(monitor, 1, f'{name} exited with code {code} during the run; its '
                          f'log ends:\n{_tail(logs.get(name))}')
             return
-        if monitor.complete() and plant_done_at and monitor.quiet_for(0.3):
+        if plant_done_at and (monitor.complete() or not every_sample) and monitor.quiet_for(
+                0.3 if every_sample else 1.0):
             request_exit(monitor, 0)
         elif plant_done_at and now - plant_done_at[0] > 15.0:
             request_exit(monitor, 1, (

@@ -53,6 +53,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
     parser.add_argument('--no-record', action='store_true',
                         help='no bag (and so no report from it)')
+    parser.add_argument('--plant', choices=('sim', 'rig'), default='sim',
+                        help='sim: plant_sim in lockstep (default); rig: hardware_bridge to a '
+                        'real-time target on wall-clock time (plant_sim.mode realtime)')
+    parser.add_argument('--emulator', action='store_true',
+                        help='with --plant rig: also start dr-rig-emulator with the scenario')
+    parser.add_argument('--rig-ports', nargs=2, type=int, default=(47000, 47001),
+                        metavar=('LISTEN', 'TARGET'),
+                        help='UDP ports: the bridge listens on LISTEN, the target on TARGET')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     args = parser.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
@@ -61,11 +69,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(args.scenario, args.set)
     except ScenarioError as err:
         fail(str(err))
-    if scenario.plant.mode != 'lockstep':
-        fail(f'{scenario.source}: plant_sim.mode is {scenario.plant.mode!r}; the simulated '
-             'experiment runs in lockstep (set plant_sim.mode=lockstep)')
+    wanted = 'lockstep' if args.plant == 'sim' else 'realtime'
+    if scenario.plant.mode != wanted:
+        fail(f'{scenario.source}: plant_sim.mode is {scenario.plant.mode!r}; --plant '
+             f'{args.plant} needs {wanted!r} (set plant_sim.mode={wanted})')
+    if args.in_process and args.plant == 'rig':
+        fail('--in-process runs the simulated plant; a rig needs separate processes')
+    if args.emulator and args.plant != 'rig':
+        fail('--emulator goes with --plant rig')
+    for port in args.rig_ports:
+        if not 1024 <= port <= 65535:
+            fail(f'--rig-ports must be between 1024 and 65535 (got {port})')
     out = output_dir(args.out)
-    from ..experiment import ExperimentError, run_experiment
+    from ..experiment import ExperimentError, RigSettings, run_experiment
 
     layout = 'in one process' if args.in_process else 'as separate processes'
     bag = None if args.no_record else out / 'bag'
@@ -73,7 +89,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = run_experiment(scenario, out, in_process=args.in_process,
                                 progress=None if args.quiet else _progress_printer(),
-                                domain_id=args.domain_id, bag=bag)
+                                domain_id=args.domain_id, bag=bag,
+                                rig=RigSettings(*args.rig_ports, start_emulator=args.emulator)
+                                if args.plant == 'rig' else None)
     except ExperimentError as err:
         print()
         fail(f'the experiment failed: {err}', code=1)
