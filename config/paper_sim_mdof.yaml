@@ -53,7 +53,7 @@ dr_controller:
     sample_rate_hz: 1000.0
     watchdog_timeout: 0.5     # [s] of wall time without a sample -> u = 0
     lockstep: true            # compute ahead; wait for the supervisor at its events
-    supervisor_timeout: 10.0  # [s] a silent supervisor is given up, the pair kept
+    supervisor_timeout: 3.0   # [s] a silent supervisor is given up, the pair kept (< lockstep.command_timeout)
     pair_from_sample: -1      # set by the supervisor with each pair
     max_abs_displacement: 1.0 # [m] larger or NaN samples are rejected
 

@@ -106,3 +106,10 @@ def test_cycle_mismatch_of_a_decaying_sine_matches_its_decay_per_cycle():
 def test_cycle_mismatch_needs_two_periods():
     with pytest.raises(ValueError, match='two periods'):
         cycle_mismatch(np.ones(100), 60.0)
+
+
+def test_steps_from_a_degenerate_transfer_are_nan_not_an_error():
+    # G^ = 0 (x_a = 0) for (28) and G^ = 1 for (11): inoperable, never a crash.
+    assert all(math.isnan(v) for v in recursive_step(0j, 825.0, 1.55, 780.0, 1.3, 7.53))
+    assert all(math.isnan(v) for v in single_step(1 + 0j, 346.84, 0.0709, 0.52, 45.0, 0.25,
+                                                  7.53))

@@ -264,7 +264,7 @@ def graph_parameters(directory: Path, duration: float, overrides: list[str]) -> 
     scenario = load_scenario(CONFIG / 'paper_sim.yaml', [f'plant_sim.duration={duration}'])
     document = apply_overrides(experiment_document(scenario, monitors=2), [
         # A stalled run fails in seconds rather than the scenario's 10 s.
-        'plant_sim.lockstep.command_timeout=3.0', *overrides])
+        'plant_sim.lockstep.command_timeout=4.0', *overrides])  # > supervisor_timeout
     directory.mkdir(parents=True, exist_ok=True)
     return write_parameter_file(document, directory / 'params.yaml')
 

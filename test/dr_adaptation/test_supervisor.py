@@ -247,3 +247,19 @@ def test_noise_floor_is_checked_before_the_steady_state():
         if later.kind is EventKind.CORRECTION:
             break
     assert later.sample == held.sample + 5000
+
+
+def test_a_dead_absorber_sensor_and_an_undamped_nominal_do_not_crash():
+    # x_a reads exactly 0: (31) fails (ratio infinite) and says so.
+    sup = Supervisor(config(thresholds={'converged_step': 1e-9}))
+    drive(sup, 14_998)
+    k = sup.next_event_sample
+    x_p, _ = window(sup, k, 1e-4, 1.0)
+    held = sup.on_event(k, x_p, np.zeros_like(x_p))
+    assert held.state is State.HOLDING and 'inf' in held.reason
+    # c^ = 0 (no damping in the nominal model) with a convergence threshold set.
+    undamped = Supervisor(config(nominal={'absorber_damping': 0.0, 'ground_damping': 0.0},
+                                 thresholds={'converged_step': 1e-9}))
+    steps = [d for d in drive(undamped, 16_000, coupling=(800.0, 1.5))
+             if d.kind is EventKind.CORRECTION]
+    assert steps and math.isfinite(steps[0].k_hat)

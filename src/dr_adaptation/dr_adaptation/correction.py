@@ -80,6 +80,8 @@ def recursive_step(g_measured: complex, k_hat: float, c_hat: float,
         NaN fields when G^ is not a usable number (the step is then inoperable).
     """
     omega = 2.0 * math.pi * frequency_hz
+    if g_measured == 0:
+        return StepResult(math.nan, math.nan, math.nan, math.nan)
     ratio = complex(coupling_stiffness, omega * coupling_damping) / g_measured
     dk = ratio.real
     dc = ratio.imag / omega
@@ -96,6 +98,8 @@ def single_step(g_measured: complex, gain: float, delay: float, absorber_mass: f
     are measured from the totals that the pair in force was tuned for (eqs. 8, 12).
     """
     omega = 2.0 * math.pi * frequency_hz
+    if g_measured == 1:
+        return StepResult(math.nan, math.nan, math.nan, math.nan)
     force = gain * complex(math.cos(omega * delay), -math.sin(omega * delay))
     coupling = g_measured * (
         force + absorber_mass * omega * omega - complex(ground_stiffness, omega * ground_damping)

@@ -27,7 +27,6 @@ import yaml
 
 from .runner import RunRecord
 from .scenario import Scenario, apply_overrides, scenario_from_document
-from .supervisor import Decision
 
 #: The node processes of an experiment: (package, executable) as for ``ros2 run``.
 NODES = (('dr_controller', 'dr_controller'), ('dr_adaptation', 'adaptation_supervisor'),

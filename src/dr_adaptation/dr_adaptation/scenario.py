@@ -16,7 +16,6 @@ from typing import Any, NamedTuple
 
 from dr_controller.config import ControllerConfig
 from dr_controller.parameters import (
-    ROS_STANDARD_PARAMETERS,
     ParameterError,
     read_parameter_file,
     section_parameters,
@@ -77,6 +76,13 @@ def scenario_from_document(document: Mapping[str, Any], source: str = '<document
              SUPERVISOR_NODE: supervisor.sample_rate_hz}
     if len(set(rates.values())) != 1:
         msg = f'{source}: sample_rate_hz must be the same in every section (got {rates})'
+        raise ScenarioError(msg)
+    if (plant.mode == 'lockstep' and controller.lockstep
+            and not controller.supervisor_timeout < plant.lockstep.command_timeout):
+        msg = (f'{source}: {CONTROLLER_NODE}.supervisor_timeout must be below '
+               f'{PLANT_NODE}.lockstep.command_timeout = {plant.lockstep.command_timeout} s, '
+               'or the plant gives up before the controller goes on without the supervisor '
+               f'(got {controller.supervisor_timeout})')
         raise ScenarioError(msg)
     period = 1.0 / plant.sample_rate_hz
     frequency = supervisor.nominal.frequency_hz

@@ -320,7 +320,8 @@ class Supervisor:
         if not rms_p <= thresholds.upper * rms_a:
             return self._finish(
                 sample, kind, State.HOLDING,
-                f'RMS(x_p)/RMS(x_a) = {rms_p / rms_a:.3g} above {thresholds.upper:.3g} (31)',
+                f'RMS(x_p)/RMS(x_a) = {rms_p / rms_a if rms_a else math.inf:.3g} above '
+                f'{thresholds.upper:.3g} (31)',
                 rms_p=rms_p, rms_a=rms_a)
         window = self._window_samples()
         g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
@@ -340,7 +341,9 @@ class Supervisor:
                                 'the step is not a number (no excitation? G^ = 0 or inf)',
                                 rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
                                 dk=result.dk, dc=result.dc)
-        relative_step = max(abs(result.dk) / abs(self.k_hat), abs(result.dc) / abs(self.c_hat))
+        tiny = 1e-300  # an undamped nominal absorber has c^ = 0
+        relative_step = max(abs(result.dk) / max(abs(self.k_hat), tiny),
+                            abs(result.dc) / max(abs(self.c_hat), tiny))
         if relative_step < thresholds.converged_step:
             return self._finish(
                 sample, kind, State.CONVERGED,

@@ -74,7 +74,7 @@ class SupervisorNode(Node):
         self._status = self.create_publisher(AdaptationStatus, ADAPTATION_STATUS, STATUS_QOS)
         service = f'/{self.config.controller_node}/set_parameters_atomically'
         self._client = self.create_client(SetParametersAtomically, service)
-        self._queue: deque[Decision] = deque()  # pair changes waiting for the controller
+        self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
@@ -129,26 +129,44 @@ class SupervisorNode(Node):
             self._in_flight = None
             self._start(f'sample {sample} after sample {self._newest}: the plant restarted; '
                         'supervisor started over')
-        index = sample % self._size
-        self._x_p[index] = msg.x_p
-        self._x_a[index] = msg.x_a
-        self._newest = sample
+        if self._newest >= 0 and sample > self._newest + self._size:
+            self._queue.clear()
+            self._in_flight = None
+            self._start(f'sample {sample} after sample {self._newest}: more lost than the '
+                        'history holds; supervisor started over')
+        elif self._newest >= 0 and sample > self._newest + 1:
+            # Samples lost on the way (a rig over UDP): hold the last values over the
+            # gap, as the controller does, and take an event that falls in it.
+            last = self._newest % self._size
+            x_p, x_a = float(self._x_p[last]), float(self._x_a[last])
+            for missing in range(self._newest + 1, sample):
+                self._store(missing, x_p, x_a)
+                if missing == self._next_event:
+                    self._decide(missing)
+        self._store(sample, msg.x_p, msg.x_a)
         if sample == self._next_event:
             self._decide(sample)
+
+    def _store(self, sample: int, x_p: float, x_a: float) -> None:
+        index = sample % self._size
+        self._x_p[index] = x_p
+        self._x_a[index] = x_a
+        self._newest = sample
 
     def _decide(self, sample: int) -> None:
         count = min(self._size, sample + 1)
         order = np.arange(sample + 1 - count, sample + 1) % self._size
         decision = self.supervisor.on_event(sample, self._x_p[order], self._x_a[order])
         self._next_event = decision.next_event_sample
-        if decision.pair_changed:
-            self._queue.append(decision)
-            self._send_next()
-        else:
-            self._report(decision)
+        # In order: a decision after a pair change waits until that change is answered
+        # (a lockstep controller takes its horizon from the newest status).
+        self._queue.append(decision)
+        self._send_next()
 
     # ---------------------------------------------------------------- the controller
     def _send_next(self) -> None:
+        while self._in_flight is None and self._queue and not self._queue[0].pair_changed:
+            self._report(self._queue.popleft())
         if self._in_flight is not None or not self._queue:
             return
         decision = self._queue.popleft()

@@ -31,7 +31,7 @@ class ControllerConfig(BaseModel):
     #: supervisor event, for its decision, so that runs are deterministic.
     lockstep: bool = False
     #: Lockstep: a supervisor silent this long [s] is given up (the last pair is kept).
-    supervisor_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 10.0
+    supervisor_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 3.0
     #: The sample from which a (gain, delay) set together with it applies; -1 = the next.
     pair_from_sample: Annotated[int, Field(ge=-1)] = -1
     #: Samples with |x| above this [m] (or NaN) are rejected and the last value is held.

@@ -48,7 +48,6 @@ from .topics import (
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',
              'supervisor_timeout', 'max_abs_displacement')
-PAIR_PARAMETERS = ('gain', 'delay', 'enabled', 'pair_from_sample')
 
 
 class ControllerNode(Node):
@@ -101,7 +100,10 @@ class ControllerNode(Node):
         gain = self.get_parameter('gain').value
         delay = self.get_parameter('delay').value
         enabled = self.get_parameter('enabled').value
-        from_sample = self.get_parameter('pair_from_sample').value
+        # pair_from_sample belongs to the set it came with (a later set without it, e.g.
+        # a user's `ros2 param set gain`, applies from the next sample).
+        from_sample = (self.get_parameter('pair_from_sample').value
+                       if 'pair_from_sample' in names else -1)
         try:
             self.law.set_pair(gain, delay, from_sample=from_sample if from_sample >= 0 else None,
                               enabled=enabled)
@@ -202,10 +204,10 @@ class ControllerNode(Node):
     def _watch(self) -> None:
         now = time.monotonic()
         config = self.config
-        # In lockstep, samples also stop while this node holds commands at the
-        # supervisor's horizon: that stall is its own, not a lost plant.
-        holding = self._sync and self._next_command > self._horizon
-        if (self._newest is not None and not self._watchdog_tripped and not holding
+        # Realtime only: in lockstep the plant would apply a zero as the command of a
+        # sample (and samples also stop while this node holds at the horizon); a
+        # lockstep plant has its own command timeout.
+        if (self._newest is not None and not self._watchdog_tripped and not self._sync
                 and now - self._last_sample_wall > config.watchdog_timeout):
             self._watchdog_tripped = True
             self.watchdog_trips += 1

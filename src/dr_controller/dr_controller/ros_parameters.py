@@ -155,9 +155,3 @@ def check_update(node: Node, model: type[ModelT], parameters: Iterable[Parameter
     except ParameterError as err:
         return SetParametersResult(successful=False, reason=str(err)), None
     return SetParametersResult(successful=True), updated
-
-
-def parameter_file_values(document: Mapping[str, Any], node_name: str) -> dict[str, Any]:
-    """The flat ``ros__parameters`` of one node in a parsed parameter file."""
-    section = document.get(node_name) or document.get(f'/{node_name}') or {}
-    return flatten(section.get('ros__parameters', {}))

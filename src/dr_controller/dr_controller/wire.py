@@ -19,9 +19,8 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
-#: Encapsulation headers: CDR little-endian and big-endian.
+#: Encapsulation header of CDR little-endian (big-endian has 0x00 in byte 1).
 CDR_LE = b'\x00\x01\x00\x00'
-CDR_BE = b'\x00\x00\x00\x00'
 
 # Header with an empty frame_id: sec, nanosec, length 1, the terminating NUL, then
 # padding to the 8-byte alignment of the uint64 sample (payload offset 16).
