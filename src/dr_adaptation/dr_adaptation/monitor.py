@@ -29,7 +29,7 @@ from rclpy.node import Node
 from .messages import status_to_decision
 from .runner import RunRecord
 from .scenario import Scenario
-from .summary import SUMMARY_CYCLES
+from .summary import summary_window
 from .supervisor import Decision
 
 
@@ -56,7 +56,7 @@ class ExperimentMonitor(Node):
         self._last_message = time.monotonic()
         self._progress = progress
         frequency = scenario.supervisor.nominal.frequency_hz or plant.excitation.frequency_hz
-        self._window = max(1, round(SUMMARY_CYCLES * self.rate / frequency))
+        self._window = summary_window(self.rate, frequency)
         # The plant starts when enough readers of displacements are matched; this node
         # subscribes to them only once its commands and statuses are matched too, so
         # it cannot be counted ready and still miss the first commands.

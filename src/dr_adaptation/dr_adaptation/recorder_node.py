@@ -29,7 +29,6 @@ after the first one, before the recorder closes the bag and exits; 0 = never],
 from __future__ import annotations
 
 import signal
-import struct
 import sys
 import time
 from collections.abc import Sequence
@@ -47,6 +46,7 @@ from dr_controller.topics import (
     SAMPLE_QOS,
     STATUS_QOS,
 )
+from dr_controller.wire import decode_displacement
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterEvent
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -78,19 +78,6 @@ GATE_TIMEOUT_S = 10.0
 DRAIN_QUIET_S = 0.2
 #: ...but at most this long [s].
 DRAIN_MAX_S = 3.0
-_UINT32 = struct.Struct('<I')
-_UINT64 = struct.Struct('<Q')
-
-
-def sample_index(data: bytes) -> int:
-    """``sample`` of a serialized (little-endian CDR) DisplacementSample.
-
-    Layout after the 4-byte encapsulation header: stamp (8 bytes), frame_id (uint32
-    length including the NUL, then the characters), padding to 8, uint64 sample.
-    """
-    length = _UINT32.unpack_from(data, 12)[0]
-    offset = (12 + length + 7) & ~7  # relative to the CDR body
-    return int(_UINT64.unpack_from(data, 4 + offset)[0])
 
 
 class RecorderNode(Node):
@@ -202,7 +189,7 @@ class RecorderNode(Node):
         else:
             timestamp = self._newest
         if graph == DISPLACEMENTS:
-            self._track_sample(sample_index(data))
+            self._track_sample(decode_displacement(data).sample)
         writer = self.writer
         try:
             if writer.pending and writer.open_span(timestamp) >= self._flush_ns:

@@ -25,6 +25,11 @@ from .tuning import tuned_pair
 SUMMARY_CYCLES = 3
 
 
+def summary_window(sample_rate_hz: float, frequency_hz: float) -> int:
+    """Samples in the last SUMMARY_CYCLES cycles at ``frequency_hz`` (>= 1)."""
+    return max(1, round(SUMMARY_CYCLES * sample_rate_hz / frequency_hz))
+
+
 def pair_dict(gain: float, delay: float) -> dict[str, float]:
     """``{'gain': g [N/m], 'delay': tau [s]}``."""
     return {'gain': float(gain), 'delay': float(delay)}
@@ -40,9 +45,9 @@ def desired_pair(plant: PlantSimConfig) -> tuple[float, float]:
 
 def nominal_pair(supervisor: SupervisorConfig, frequency_hz: float) -> tuple[float, float]:
     """(g_n, tau_n) from (8) with the nominal absorber at f^."""
-    nominal = supervisor.nominal
-    pair = tuned_pair(nominal.absorber_mass, nominal.absorber_stiffness + nominal.ground_stiffness,
-                      nominal.absorber_damping + nominal.ground_damping, frequency_hz)
+    absorber = supervisor.nominal.absorber
+    pair = tuned_pair(absorber.mass, absorber.total_stiffness, absorber.total_damping,
+                      frequency_hz)
     return float(pair.gain), float(pair.delay)
 
 
@@ -106,7 +111,7 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
     frequency = on.frequency_hz if on is not None else supervisor.nominal.frequency_hz
     if not frequency > 0:
         frequency = plant.excitation.frequency_hz
-    length = max(1, round(SUMMARY_CYCLES * fs / frequency))
+    length = summary_window(fs, frequency)
     corrections = [d for d in decisions if d.kind is EventKind.CORRECTION]
     applied = [d for d in corrections if d.state is State.CORRECTING]
     end = x.size - 1

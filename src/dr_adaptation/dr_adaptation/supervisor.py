@@ -96,8 +96,8 @@ class Supervisor:
         self.config = config
         self.sample_rate_hz = config.sample_rate_hz
         nominal = config.nominal
-        self.k_hat = nominal.absorber_stiffness + nominal.ground_stiffness  # k^(0)
-        self.c_hat = nominal.absorber_damping + nominal.ground_damping  # c^(0)
+        self.k_hat = nominal.absorber.total_stiffness  # k^(0) = k^_a + k^_g
+        self.c_hat = nominal.absorber.total_damping  # c^(0) = c^_a + c^_g
         self.frequency_hz = nominal.frequency_hz if nominal.frequency_hz > 0 else math.nan
         self.gain = 0.0
         self.delay = 0.0

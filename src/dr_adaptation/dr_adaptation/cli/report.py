@@ -140,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dr-report``."""
     from ..plots import plot_time_histories
     from ..report_plots import PlotRun, plot_adaptation, plot_overlay
-    from ..summary import SUMMARY_CYCLES, experiment_summary
+    from ..summary import experiment_summary, summary_window
 
     parser = argparse.ArgumentParser(prog='dr-report', description=__doc__.splitlines()[0])
     parser.add_argument('bags', nargs='+', metavar='BAG', help='one or two bag directories')
@@ -184,7 +184,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           'scenario': run.scenario.source}
         summaries.append(summary)
         tables.append(table)
-        window = max(1, round(SUMMARY_CYCLES * run.sample_rate_hz / summary['frequency_hz']))
+        window = summary_window(run.sample_rate_hz, summary['frequency_hz'])
         plot_runs.append(PlotRun(label, run.time[:count], x_p, x_a, decisions, window))
         pairs.append(pair_history(run, count))
     document: dict[str, Any] = summaries[0] if len(runs) == 1 else {'runs': summaries}

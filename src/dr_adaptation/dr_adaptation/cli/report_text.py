@@ -43,7 +43,7 @@ def write_figures(out: Path, plant: PlantSimConfig, summary: dict[str, Any], tim
                   decisions: Sequence[Decision]) -> list[Path]:
     """Write ``spectra.png`` and ``time_histories.png`` into ``out``."""
     from ..plots import plot_spectra, plot_time_histories
-    from ..summary import SUMMARY_CYCLES, effective_pair
+    from ..summary import effective_pair, summary_window
 
     desired = summary['desired_pair']
     final = summary['final_pair']
@@ -54,7 +54,7 @@ def write_figures(out: Path, plant: PlantSimConfig, summary: dict[str, Any], tim
     if final['gain'] != 0:
         pairs.append(('final pair, realised', *effective_pair(plant, final['gain'],
                                                               final['delay'])))
-    window = max(1, round(SUMMARY_CYCLES * plant.sample_rate_hz / summary['frequency_hz']))
+    window = summary_window(plant.sample_rate_hz, summary['frequency_hz'])
     return [
         plot_spectra(out / 'spectra.png', plant, pairs),
         plot_time_histories(out / 'time_histories.png', time, x_p, x_a, gain, delay,
