@@ -84,6 +84,7 @@ adaptation_supervisor:
     thresholds:
       settle_fraction: 0.02   # eps of T_s = ln(eps)/sigma (29)
       steady_state: 0.05      # (30)
+      steady_state_measure: waveform  # (30) on the samples (the paper) | harmonic
       upper: 1.0              # (31) RMS(x_p)/RMS(x_a)
       lower: 0.0              # (32) RMS(x_p) [m]
       converged_step: 0.0     # relative step below which it holds; 0 = never

@@ -86,14 +86,13 @@ adaptation_supervisor:
       max_steps: 0            # 0 = no limit
     thresholds:
       settle_fraction: 0.02   # eps of T_s = ln(eps)/sigma (29)
-      # rig: (30) compares two cycles of x_p, so noise alone gives a mismatch of about
-      # sqrt(2) noise_std / RMS(x_p) (0.17 at RMS 8e-6 m, 0.6 at 2.1e-6 m): with 0.05
-      # the run never passes (30) after step 1 and never reaches (32). 0.8 is the
-      # smallest round value that reaches (32) offline for seeds 1-8 (0.5 does not). It
-      # is weak against real transients at large amplitude: a correction may be taken
-      # on a disturbed window (seen once in real time after a 100 ms stall of the
-      # machine). A noise-aware (30), or (32) before (30), would not need this.
-      steady_state: 0.8       # (30)
+      # rig: the paper's (30) compares the samples of two cycles of x_p, so noise alone
+      # gives a mismatch of about sqrt(2) noise_std / RMS(x_p) (0.17 at RMS 8e-6 m): at
+      # 0.05 it never passes after step 1. The harmonic measure compares the phasors
+      # of the two cycles at f^ (what (22) uses), which noise moves about 8 times less:
+      # offline, seeds 1-40 all take step 2 at 25.0-25.7 s and then hold at (32).
+      steady_state: 0.05      # (30)
+      steady_state_measure: harmonic  # rig: waveform (the paper) | harmonic
       upper: 1.0              # (31) RMS(x_p)/RMS(x_a) (about 1e-3 here once the DR is on)
       # rig: the x_p windows read 1.0e-6 m RMS of noise (and quantisation) alone and
       # 2.1e-6 m after step 2; below 3e-6 m a step would mostly fit noise, so hold.

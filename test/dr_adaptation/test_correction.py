@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from dr_adaptation.correction import (
     cycle_mismatch,
+    cycle_phasors,
     fourier_coefficient,
+    harmonic_cycle_mismatch,
     measured_transfer,
     recursive_step,
     rms,
@@ -94,18 +96,82 @@ def test_cycle_mismatch_of_a_steady_sine_is_small_for_a_non_integer_period():
     assert cycle_mismatch(x, FS / f) < (2 * math.pi * f / FS) ** 2 / 8
 
 
-def test_cycle_mismatch_of_a_decaying_sine_matches_its_decay_per_cycle():
-    f, sigma = 8.0, -2.0
+def test_cycle_phasors_are_the_complex_amplitude_at_the_start_of_the_last_cycle():
+    f = 7.53
+    period = FS / f
+    n = 400
+    x = sampled_cosine(2.0e-5, f, 0.9, n) + 3.0e-4  # a sensor offset is not part of X
+    start = n - math.ceil(period)  # phase origin: the first sample of the last cycle
+    expected = 2.0e-5 * cmath.exp(1j * (2 * math.pi * f * start / FS + 0.9))
+    x_last, x_before = cycle_phasors(x, period)
+    bound = 2.0e-5 * (2 * math.pi * f / FS) ** 2 / 8  # linear interpolation of "before"
+    assert abs(x_last - expected) < 1e-12 * 2.0e-5
+    assert abs(x_before - expected) < bound
+
+
+def test_harmonic_mismatch_of_a_steady_sine_with_offset_is_small():
+    f = 7.53
+    x = sampled_cosine(1.0, f, 0.4, 400) + 0.3
+    assert harmonic_cycle_mismatch(x, FS / f) < (2 * math.pi * f / FS) ** 2 / 8
+
+
+@pytest.mark.parametrize('measure', [cycle_mismatch, harmonic_cycle_mismatch])
+@pytest.mark.parametrize(('f', 'sigma'), [(8.0, -2.0), (7.53, -0.86), (7.53, 1.5)])
+def test_both_measures_match_the_amplitude_ratio_of_consecutive_cycles(measure, f, sigma):
+    # x(t) = e^{sigma t} cos(w t): x(t - T) = e^{-sigma T} x(t) exactly, so for both
+    # measures the mismatch is |1 - r| / sqrt((1 + r^2) / 2), r = e^{-sigma T}.
     t = np.arange(400) / FS
     x = np.exp(sigma * t) * np.cos(2 * math.pi * f * t)
-    ratio = math.exp(sigma / f)  # amplitude ratio of consecutive cycles
+    ratio = math.exp(-sigma / f)
     expected = abs(1 - ratio) / math.sqrt(0.5 * (1 + ratio**2))
-    assert cycle_mismatch(x, FS / f) == pytest.approx(expected, rel=1e-3)
+    assert measure(x, FS / f) == pytest.approx(expected, rel=2e-3)
 
 
-def test_cycle_mismatch_needs_two_periods():
+def test_harmonic_mismatch_of_white_noise_is_sqrt_2pi_over_l_noise_over_amplitude():
+    # Each least-squares cosine / sine coefficient of L samples carries noise of variance
+    # 2 sigma^2 / L, so X_last - X_before is complex Gaussian with 4 sigma^2 / L per
+    # part and |X_last - X_before| is Rayleigh with mean sqrt(2 pi / L) sigma. The
+    # waveform measure reads about 2 sigma / A of the same noise (1.8 sigma / A here,
+    # the interpolation of the cycle before averages neighbouring samples).
+    f, sigma, trials = 7.53, 0.01, 400
+    period = FS / f
+    rng = np.random.default_rng(7)
+    clean = sampled_cosine(1.0, f, 0.3, 400)
+    harmonic = [harmonic_cycle_mismatch(clean + sigma * rng.standard_normal(400), period)
+                for _ in range(trials)]
+    waveform = [cycle_mismatch(clean + sigma * rng.standard_normal(400), period)
+                for _ in range(trials)]
+    expected = math.sqrt(2 * math.pi / math.ceil(period)) * sigma
+    assert np.mean(harmonic) == pytest.approx(expected, rel=0.1)  # standard error 2.6 %
+    assert 1.5 * sigma < np.mean(waveform) < 2.05 * sigma
+    assert np.mean(waveform) / np.mean(harmonic) > 7
+
+
+def test_harmonic_mismatch_sees_a_decaying_transient_near_the_excitation():
+    # A 20 % transient at the rightmost root of (5) for the reference pair
+    # (-0.86 +- 43.9j) beside the steady response at w^: the transient turns by
+    # (43.9 - w^) T and decays by e^{-0.86 T} from one cycle to the next, so the
+    # phasors differ by about 0.2 e^{sigma t} |1 - e^{-(sigma + j (43.9 - w^)) T}|.
+    f = 7.53
+    omega = 2 * math.pi * f
+    t = np.arange(400) / FS
+    x = np.cos(omega * t) + 0.2 * np.exp(-0.86 * t) * np.cos(43.9 * t)
+    approx = 0.2 * math.exp(-0.86 * t[-1]) * abs(1 - cmath.exp((0.86 - 1j * (43.9 - omega)) / f))
+    harmonic = harmonic_cycle_mismatch(x, FS / f)
+    assert harmonic == pytest.approx(approx, rel=0.15)
+    assert harmonic > 0.05  # the default threshold (30) waits for it to decay
+    assert harmonic == pytest.approx(cycle_mismatch(x, FS / f), rel=0.05)
+
+
+@pytest.mark.parametrize('measure', [cycle_mismatch, harmonic_cycle_mismatch])
+def test_both_measures_of_a_zero_signal_are_zero(measure):
+    assert measure(np.zeros(300), 132.8) == 0.0
+
+
+@pytest.mark.parametrize('measure', [cycle_mismatch, harmonic_cycle_mismatch])
+def test_both_measures_need_two_periods(measure):
     with pytest.raises(ValueError, match='two periods'):
-        cycle_mismatch(np.ones(100), 60.0)
+        measure(np.ones(2 * 60), 60.0)
 
 
 def test_steps_from_a_degenerate_transfer_are_nan_not_an_error():

@@ -137,6 +137,30 @@ def test_sweep_scenario_detects_the_drifting_frequency():
     assert min(summary['rms']['after_step']) < 0.05 * summary['rms']['nominal_dr']
 
 
+def test_rig_scenario_reaches_the_noise_floor_offline_and_holds_there():
+    # config/rig_emulated.yaml offline (dr-simulate's loop): 1e-6 m sensor noise,
+    # 0.5e-6 m resolution. Issue target: RMS(x_p) at least 90 % below the nominal DR
+    # within 4 steps, then held near the noise floor with corrections suspended by (32).
+    scenarios = [load_scenario(CONFIG / 'rig_emulated.yaml', [f'plant_sim.seed={s}'])
+                 for s in (1, 2, 3, 4)]
+    batch = run_batch(scenarios)
+    for i, scenario in enumerate(scenarios):
+        summary = experiment_summary(scenario.plant, scenario.supervisor, batch.x_p[i],
+                                     batch.decisions[i])
+        nominal = summary['rms']['nominal_dr']
+        after = summary['rms']['after_step']
+        assert 1 <= len(after) <= 4
+        assert after[-1] < 0.1 * nominal
+        corrections = [d for d in batch.decisions[i] if d.kind is EventKind.CORRECTION]
+        last_step = max(d.sample for d in corrections if d.state is State.CORRECTING)
+        later = [d for d in corrections if d.sample > last_step]
+        assert later and all(d.state is State.HOLDING_NOISE_FLOOR for d in later)
+        # Held near the floor to the end: the last 3 cycles read little more than the
+        # 1e-6 m of noise (no drift, no amplification).
+        final = float(np.sqrt(np.mean(batch.x_p[i][-399:] ** 2)))
+        assert final < scenario.supervisor.thresholds.lower
+
+
 def test_batch_runs_many_scenarios_like_single_runs():
     base = load_scenario(CONFIG / 'paper_sim.yaml', ['plant_sim.duration=26.0'])
     variants = [

@@ -249,6 +249,30 @@ def test_noise_floor_is_checked_before_the_steady_state():
     assert later.sample == held.sample + 5000
 
 
+@pytest.mark.parametrize(('measure', 'corrects'), [('waveform', False), ('harmonic', True)])
+def test_harmonic_steady_state_measure_sees_through_sensor_noise(measure, corrects):
+    # A steady residual of 8e-6 m RMS (step 1 on the rig) under 1e-6 m of white noise:
+    # the waveform measure (30) reads about 2 sigma / A = 0.18 of noise and waits, the
+    # harmonic one about sqrt(2 pi / L) sigma / A = 0.02 and takes the step.
+    sup = Supervisor(config(thresholds={'steady_state_measure': measure}))
+    drive(sup, 14_000)
+    rng = np.random.default_rng(5)
+    decision = None
+    while sup.next_event_sample <= 15_500:
+        k = sup.next_event_sample
+        x_p, x_a = window(sup, k, 8e-6 * math.sqrt(2), transfer(sup.k_hat, sup.c_hat))
+        decision = sup.on_event(k, x_p + 1e-6 * rng.standard_normal(x_p.size),
+                                x_a + 1e-6 * rng.standard_normal(x_a.size))
+        if decision.kind is EventKind.CORRECTION and decision.state is State.CORRECTING:
+            break
+    assert decision is not None
+    if corrects:
+        assert decision.state is State.CORRECTING and decision.sample == 14_999
+    else:
+        assert decision.state is State.WAITING_STEADY_STATE
+        assert 'waveform cycle mismatch' in decision.reason and '(30)' in decision.reason
+
+
 def test_a_dead_absorber_sensor_and_an_undamped_nominal_do_not_crash():
     # x_a reads exactly 0: (31) fails (ratio infinite) and says so.
     sup = Supervisor(config(thresholds={'converged_step': 1e-9}))

@@ -20,6 +20,13 @@ class Strategy(str, Enum):
     OFF = 'off'  #: nominal DR only, no correction
 
 
+class SteadyStateMeasure(str, Enum):
+    """What the steady-state check (30) compares between the last two cycles of x_p."""
+
+    WAVEFORM = 'waveform'  #: the paper's RMSE of the samples; noise adds ~2 sigma / A
+    HARMONIC = 'harmonic'  #: the phasors at f^ only; noise adds ~sqrt(2 pi / L) sigma / A
+
+
 class NominalConfig(Frozen):
     """The nominal (hat) values the controller is tuned with (physics reference Sec. 3).
 
@@ -83,6 +90,8 @@ class ThresholdsConfig(Frozen):
     settle_fraction: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.02
     #: (30): RMSE between the last two cycles of x_p relative to their RMS, at most this.
     steady_state: Positive = 0.05
+    #: (30) on the waveform (the paper) or on the component at f^ (noisy sensors).
+    steady_state_measure: SteadyStateMeasure = SteadyStateMeasure.WAVEFORM
     #: (31): RMS(x_p) / RMS(x_a) at most this for the main terms to dominate.
     upper: Positive = 1.0
     #: (32): RMS(x_p) [m] at least this; below, noise dominates and corrections hold.

@@ -118,29 +118,82 @@ def rms(signal: ArrayLike) -> float:
     return math.sqrt(float(np.dot(x, x)) / x.size) if x.size else math.nan
 
 
-def cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:
-    """The steady-state measure of (30): RMSE(last cycle, the cycle before) / their RMS.
+def _last_two_cycles(signal: ArrayLike, period_samples: float,
+                     caller: str) -> tuple[np.ndarray, np.ndarray]:
+    """The last ``ceil(period)`` samples and the same instants one period earlier.
 
-    The cycle before is read one period earlier with linear interpolation, so a
-    non-integer period in samples does not show up as a mismatch.
-
-    Parameters
-    ----------
-    signal : array_like
-        At least ``2 * period_samples + 1`` samples, the newest last.
-    period_samples : float
-        One nominal period in samples, f_s / f^.
+    The cycle before is read with linear interpolation, so a non-integer period in
+    samples does not show up as a difference between the two.
     """
     x = np.asarray(signal, dtype=float)
     length = int(math.ceil(period_samples))
-    if not period_samples > 1 or x.size < length + int(math.ceil(period_samples)) + 1:
-        msg = (f'cycle_mismatch needs more than two periods of {period_samples:.3f} samples '
+    if not period_samples > 1 or x.size < 2 * length + 1:
+        msg = (f'{caller} needs more than two periods of {period_samples:.3f} samples '
                f'(got {x.size} samples)')
         raise ValueError(msg)
     last = x[-length:]
     positions = np.arange(x.size - length, x.size) - period_samples
     before = np.interp(positions, np.arange(x.size), x)
+    return last, before
+
+
+def cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:
+    """The steady-state measure of (30): RMSE(last cycle, the cycle before) / their RMS.
+
+    This is the paper's waveform measure. Sensor noise adds to it: white noise of RMS
+    sigma on a residual of RMS r gives about sqrt(2) sigma / r by itself, see
+    :func:`harmonic_cycle_mismatch` for a measure that is nearly blind to it.
+
+    Parameters
+    ----------
+    signal : array_like
+        At least ``2 * ceil(period_samples) + 1`` samples, the newest last.
+    period_samples : float
+        One nominal period in samples, f_s / f^.
+    """
+    last, before = _last_two_cycles(signal, period_samples, 'cycle_mismatch')
     scale = math.sqrt(0.5 * (np.mean(last * last) + np.mean(before * before)))
     if scale == 0:
         return 0.0  # a signal that is zero throughout is perfectly periodic
     return float(np.sqrt(np.mean((last - before) ** 2)) / scale)
+
+
+def cycle_phasors(signal: ArrayLike, period_samples: float) -> tuple[complex, complex]:
+    """Phasors X at f^ of the last cycle and of the cycle before (least squares).
+
+    Each cycle is fitted with ``Re(X e^{j theta}) + offset``, theta = 2 pi n /
+    period_samples over the samples of the last cycle (the same instants one period
+    earlier for the cycle before), so X is the complex amplitude [unit of the signal]
+    of the component at f^, and a constant sensor offset does not enter it. The phase
+    origin is the first sample of the last cycle.
+    """
+    last, before = _last_two_cycles(signal, period_samples, 'cycle_phasors')
+    theta = 2.0 * math.pi * np.arange(last.size) / period_samples
+    basis = np.column_stack((np.cos(theta), np.sin(theta), np.ones(last.size)))
+    coefficients = np.linalg.lstsq(basis, np.column_stack((last, before)), rcond=None)[0]
+    # a cos + b sin = Re((a - j b) e^{j theta})
+    x_last = complex(coefficients[0, 0], -coefficients[1, 0])
+    x_before = complex(coefficients[0, 1], -coefficients[1, 1])
+    return x_last, x_before
+
+
+def harmonic_cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:
+    """(30) on the component at f^ only.
+
+    |X_last - X_before| / sqrt((|X_last|^2 + |X_before|^2) / 2), with the phasors X of
+    :func:`cycle_phasors`.
+
+    For two cycles that are sinusoids at f^ this equals :func:`cycle_mismatch` (RMSE
+    of the difference over the RMS of the two). It asks what (22) needs: that the
+    Fourier coefficient at f^ no longer changes from cycle to cycle. Noise enters only
+    through its component at f^: white noise of RMS sigma gives a mean of about
+    sqrt(2 pi / L) sigma / A (L samples a cycle, A the amplitude), where the waveform
+    measure reads about 2 sigma / A: 8 times less at 133 samples a cycle. Transients
+    far from f^ are not seen, and do not bias (22) much either; transients near f^ (the
+    rightmost roots of (5)) are.
+    """
+    x_last, x_before = cycle_phasors(signal, period_samples)
+    scale = math.sqrt(0.5 * (abs(x_last) ** 2 + abs(x_before) ** 2))
+    if scale == 0:
+        return 0.0  # no component at f^ in either cycle: nothing that changes
+    return abs(x_last - x_before) / scale

@@ -23,9 +23,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .config import Strategy, SupervisorConfig
+from .config import SteadyStateMeasure, Strategy, SupervisorConfig
 from .correction import (
     cycle_mismatch,
+    harmonic_cycle_mismatch,
     measured_transfer,
     recursive_step,
     rms,
@@ -301,7 +302,7 @@ class Supervisor:
         thresholds = config.thresholds
         # The noise floor (32) first: below it there is nothing to correct, and the
         # steady-state measure (30) of a noisy residual is large by the noise alone
-        # (about sqrt(2) noise / RMS), so (30) would wait for ever.
+        # (about sqrt(2) noise / RMS on the waveform), so (30) would wait for ever.
         if rms_p < thresholds.lower:
             self._correction_sample = sample + self._interval_samples()
             return self._finish(
@@ -309,12 +310,16 @@ class Supervisor:
                 f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)',
                 rms_p=rms_p, rms_a=rms_a)
         period = self._period_samples()
-        mismatch = cycle_mismatch(xp[-(2 * math.ceil(period) + 2):], period)
+        measure = (harmonic_cycle_mismatch
+                   if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
+                   else cycle_mismatch)
+        mismatch = measure(xp[-(2 * math.ceil(period) + 2):], period)
         if not mismatch <= thresholds.steady_state:
             self._correction_sample = sample + max(1, round(period))
             return self._finish(
                 sample, kind, State.WAITING_STEADY_STATE,
-                f'not in steady state: cycle mismatch {mismatch:.3g} > '
+                f'not in steady state: {thresholds.steady_state_measure.value} cycle '
+                f'mismatch {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
         self._correction_sample = sample + self._interval_samples()
         if not rms_p <= thresholds.upper * rms_a:
