@@ -7,7 +7,13 @@ Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time
   CommandPacket at once (no ROS): the transport's own limit;
 * ``bridge``: ``hardware_bridge`` and the real ``dr_controller`` node (realtime mode,
   the nominal pair of the reference) as two processes; the command answering sample k
-  is the controller's ``ActuationCommand`` for k, forwarded by the bridge.
+  is the controller's ``ActuationCommand`` for k, forwarded by the bridge;
+* ``composed``: the same two nodes in one process (``rig_loop``), on one executor.
+
+Before them, the platform's own floor: a lone process that sleeps to absolute 1 ms
+deadlines (as the emulator's ticks do) and records how late it wakes (``timer``
+configurations). No answerer can be on time more often than the processes it needs
+are woken on time.
 
 The emulator measures, for every sample k, the time from sending it to receiving the
 command that answers it (round trip: UDP, bridge, DDS, controller, DDS, bridge, UDP), and
@@ -70,13 +76,45 @@ def _echo(listen_port: int, target_port: int) -> None:
             return
 
 
+def _timer(duration: float, summary: str, spin: float = 200e-6) -> None:
+    """Wake at absolute 1 ms deadlines for ``duration`` s; write the lateness [us]."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    period = 1_000_000
+    ticks = round(duration * 1000)
+    late = [0] * ticks
+    spin_ns = round(spin * 1e9)
+    start = time.monotonic_ns() + period
+    for k in range(ticks):
+        deadline = start + k * period
+        ahead = deadline - spin_ns - time.monotonic_ns()
+        if ahead > 0:
+            time.sleep(ahead / 1e9)
+        while (now := time.monotonic_ns()) < deadline:
+            pass
+        late[k] = now - deadline
+    late.sort()
+
+    def quantile(q: float) -> float:
+        return late[min(ticks - 1, int(q * ticks))] / 1e3
+
+    Path(summary).write_text(json.dumps({
+        'ticks': ticks,
+        'tick_lateness_us': {'p50': quantile(0.5), 'p99': quantile(0.99),
+                             'p999': quantile(0.999), 'max': late[-1] / 1e3},
+        'late_over_half_period': sum(v > period // 2 for v in late) / ticks,
+        'late_over_period': sum(v > period for v in late) / ticks}))
+
+
 def _ros_node(kind: str, executor: str, ros_args: list[str]) -> int:
     """Run the bridge (as its ``main`` does) or the controller on ``executor``."""
     from dr_controller.controller_node import ControllerNode
     from dr_controller.node_runtime import run
-    from dr_plant_sim.hardware_bridge_node import _frozen_bridge
+    from dr_plant_sim.hardware_bridge_node import HardwareBridge
 
-    factory = _frozen_bridge if kind == 'bridge' else ControllerNode
+    factory = HardwareBridge if kind == 'bridge' else ControllerNode
     return run(factory, ['--ros-args', *ros_args], executor=executor)
 
 
@@ -88,7 +126,7 @@ class Config:
     """One measured set-up."""
 
     name: str
-    answerer: str  # echo | bridge
+    answerer: str  # timer | echo | bridge | composed
     io_mode: str = 'thread'
     executor: str = 'events'
     #: taskset CPU lists of (emulator, bridge or echo, controller); '' = not pinned.
@@ -99,12 +137,14 @@ class Config:
 
 
 CONFIGS = {c.name: c for c in (
+    Config('timer', 'timer', cpus=('1', '', '')),
+    Config('timer-rt', 'timer', cpus=('1', '', ''), realtime=True),
     Config('echo', 'echo'),
     Config('echo-1core', 'echo', cpus=('0', '0', '')),
     Config('thread', 'bridge', 'thread'),
     # rclpy's EventsExecutor refuses guard conditions ('Guard conditions not supported').
     Config('guard-single', 'bridge', 'guard', 'single'),
-    Config('timer', 'bridge', 'timer'),
+    Config('poll', 'bridge', 'timer'),
     Config('thread-single', 'bridge', 'thread', 'single'),
     Config('thread-1core', 'bridge', 'thread', cpus=('0', '0', '0')),
     Config('thread-ros1core', 'bridge', 'thread', cpus=('1', '0', '0')),
@@ -113,11 +153,16 @@ CONFIGS = {c.name: c for c in (
     Config('thread-rt', 'bridge', 'thread', realtime=True),
     Config('thread-1core-rt', 'bridge', 'thread', cpus=('0', '0', '0'), realtime=True),
     Config('thread-ros1core-rt', 'bridge', 'thread', cpus=('1', '0', '0'), realtime=True),
-    Config('timer-rt', 'bridge', 'timer', realtime=True),
+    Config('poll-rt', 'bridge', 'timer', realtime=True),
+    Config('composed', 'composed'),
+    Config('composed-rt', 'composed', realtime=True),
+    Config('composed-1core-rt', 'composed', cpus=('0', '0', ''), realtime=True),
+    Config('composed-split-rt', 'composed', cpus=('1', '0', ''), realtime=True),
 )}
-DEFAULT = ('echo', 'echo-1core', 'thread', 'guard-single', 'timer', 'thread-single',
-           'thread-1core', 'thread-ros1core', 'echo-rt', 'thread-rt', 'thread-1core-rt',
-           'thread-ros1core-rt', 'timer-rt')
+DEFAULT = ('timer', 'timer-rt', 'echo', 'echo-1core', 'thread', 'guard-single', 'poll',
+           'thread-single', 'thread-1core', 'thread-ros1core', 'composed', 'echo-rt',
+           'thread-rt', 'thread-1core-rt', 'thread-ros1core-rt', 'poll-rt', 'composed-rt',
+           'composed-1core-rt', 'composed-split-rt')
 
 
 def _free_port() -> int:
@@ -193,6 +238,13 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
     children: list[subprocess.Popen[bytes]] = []
     logs = []
     try:
+        if config.answerer == 'timer':
+            timer = subprocess.Popen(_pinned(config.cpus[0], [
+                *me, '--role', 'timer', '--timer', str(duration), str(summary_path)],
+                20 * config.realtime))
+            children.append(timer)
+            timer.wait(timeout=duration + 60)
+            return json.loads(summary_path.read_text())
         if config.answerer == 'echo':
             children.append(subprocess.Popen(_pinned(config.cpus[1], [
                 *me, '--role', 'echo', '--ports', str(bridge_port), str(target_port)],
@@ -208,11 +260,16 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                 '-p', f'listen_port:={bridge_port}', '-p', f'target_port:={target_port}',
                 '-p', f'io_mode:={config.io_mode}', '-p', 'sample_rate_hz:=1000.0',
                 '-p', 'expected_subscribers:=1', '-p', 'exit_when_done:=true']
-            for role, args, cpus in (('controller', controller, config.cpus[2]),
-                                     ('bridge', bridge, config.cpus[1])):
+            roles = [('controller', controller, config.cpus[2]),
+                     ('bridge', bridge, config.cpus[1])]
+            if config.answerer == 'composed':
+                roles = [('rig_loop', [*controller, *bridge], config.cpus[1])]
+            for role, args, cpus in roles:
                 log = (work / f'{config.name}-{role}.log').open('wb')
                 logs.append(log)
-                if role == 'controller' and config.executor == 'events':
+                if role == 'rig_loop':
+                    command = [str(BIN / 'rig_loop'), '--ros-args', *args]
+                elif role == 'controller' and config.executor == 'events':
                     # The real node as it is installed (its main uses the EventsExecutor).
                     command = [str(BIN / 'dr_controller'), '--ros-args', *args]
                 else:
@@ -256,12 +313,20 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
     return result
 
 
+def _print_timer_row(config: Config, r: dict[str, Any]) -> None:
+    tick = r['tick_lateness_us']
+    print(f'{config.name:18s} lone process woken at 1 ms deadlines: lateness p50 '
+          f'{tick["p50"]:.0f} p99 {tick["p99"]:.0f} p99.9 {tick["p999"]:.0f} max '
+          f'{tick["max"]:.0f} us; > T/2 late {100 * r["late_over_half_period"]:.3f} %, '
+          f'> T late {100 * r["late_over_period"]:.3f} %', flush=True)
+
+
 def _print_row(config: Config, r: dict[str, Any]) -> None:
     rt, tick = r['round_trip_us'], r['tick_lateness_us']
     bridge = r.get('bridge_us')
     bridge_text = (f'{bridge["p50_median"]:6.0f} {bridge["p99_worst_second"]:6.0f} '
                    f'{bridge["max"]:7.0f}' if bridge else f'{"-":>6} {"-":>6} {"-":>7}')
-    print(f'{config.name:16s} {rt["p50"]:6.0f} {rt["p99"]:6.0f} {rt["p999"]:7.0f} '
+    print(f'{config.name:18s} {rt["p50"]:6.0f} {rt["p99"]:6.0f} {rt["p999"]:7.0f} '
           f'{rt["max"]:7.0f} {100 * r["missed_fraction"]:7.3f} '
           f'{100 * r["missed_link_fraction"]:7.3f} {bridge_text} '
           f'{tick["p99"]:6.0f} {tick["max"]:7.0f} {r["counters"]["overruns"]:5d}', flush=True)
@@ -275,12 +340,16 @@ def main() -> int:
     parser.add_argument('--configs', nargs='+', default=list(DEFAULT),
                         choices=sorted(CONFIGS), help='configurations to run')
     parser.add_argument('--json', type=Path, default=None, help='write all results here')
-    parser.add_argument('--role', choices=('echo', 'bridge', 'controller'),
+    parser.add_argument('--role', choices=('timer', 'echo', 'bridge', 'controller'),
                         help=argparse.SUPPRESS)
+    parser.add_argument('--timer', nargs=2, help=argparse.SUPPRESS)
     parser.add_argument('--ports', type=int, nargs=2, help=argparse.SUPPRESS)
     parser.add_argument('--executor', default='events', help=argparse.SUPPRESS)
     parser.add_argument('ros_args', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.role == 'timer':
+        _timer(float(args.timer[0]), args.timer[1])
+        return 0
     if args.role == 'echo':
         _echo(*args.ports)
         return 0
@@ -297,7 +366,7 @@ def main() -> int:
           'missed = command not there at tick k+1 [%]; link = of those, the ones whose '
           'answerer had >= T/2 [%]; bridge = its sample-in -> '
           'command-out [us]; tick = emulator wake-up lateness [us]')
-    print(f'{"config":16s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
+    print(f'{"config":18s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
           f'{"link%":>7} '
           f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5}')
     results = {}
@@ -310,9 +379,12 @@ def main() -> int:
                     results[name] = measure(config, args.duration, args.warmup, Path(tmp),
                                             diagnostics)
                 except (OSError, ValueError, KeyError) as err:
-                    print(f'{name:16s} failed: {err}', flush=True)
+                    print(f'{name:18s} failed: {err}', flush=True)
                     continue
-                _print_row(config, results[name])
+                if config.answerer == 'timer':
+                    _print_timer_row(config, results[name])
+                else:
+                    _print_row(config, results[name])
     finally:
         diagnostics.close()
     if args.json:

@@ -9,6 +9,7 @@ CONSOLE_SCRIPTS = [
     'plant_sim = dr_plant_sim.plant_sim_node:main',
     'bag_player = dr_plant_sim.bag_player_node:main',
     'hardware_bridge = dr_plant_sim.hardware_bridge_node:main',
+    'rig_loop = dr_plant_sim.rig_loop:main',
     'dr-rig-emulator = dr_plant_sim.rig_emulator:main',
 ]
 

@@ -83,11 +83,60 @@ def write_parameter_file(document: dict[str, Any], path: Path) -> Path:
 
 @dataclass(frozen=True)
 class RigSettings:
-    """Where the rig is: the bridge's UDP ports, and whether to start an emulator."""
+    """Where the rig is and how the fast path runs on this machine.
+
+    ``composed`` runs ``hardware_bridge`` and ``dr_controller`` in one process
+    (``rig_loop``, the fastest layout: bench/bench_rig_latency.py); ``priority`` > 0
+    runs that process (and the emulator, one priority higher) under SCHED_FIFO with
+    ``chrt``; ``loop_cpus`` and ``emulator_cpus`` pin them with ``taskset`` (CPU lists
+    such as ``0`` or ``0-1``; empty: not pinned).
+    """
 
     listen_port: int = 47000  #: the bridge receives sample packets here
     target_port: int = 47001  #: the target receives command packets here
     start_emulator: bool = False  #: also start dr-rig-emulator with the scenario
+    composed: bool = True  #: bridge and controller in one process (rig_loop)
+    priority: int = 0  #: SCHED_FIFO priority of the loop, 1-98 (0: normal scheduling)
+    loop_cpus: str = ''  #: taskset CPU list of the loop process(es)
+    emulator_cpus: str = ''  #: taskset CPU list of the emulator
+
+    def wrap(self, command: list[str], *, emulator: bool = False) -> list[str]:
+        """``command`` under chrt / taskset as these settings ask."""
+        cpus = self.emulator_cpus if emulator else self.loop_cpus
+        if self.priority and not emulator:  # the emulator sets its own (--priority)
+            command = [_tool('chrt'), '-f', str(self.priority), *command]
+        if cpus:
+            command = [_tool('taskset'), '-c', cpus, *command]
+        return command
+
+
+def _tool(name: str) -> str:
+    import shutil
+
+    path = shutil.which(name)
+    if path is None:
+        msg = f'{name} (util-linux) is needed for real-time scheduling or pinning; not found'
+        raise ExperimentError(msg)
+    return path
+
+
+def check_realtime(rig: RigSettings) -> None:
+    """Fail early, naming the setting, if the scheduling asked for is not allowed here."""
+    if not 0 <= rig.priority <= 98:
+        msg = f'rig priority must be 0 (off) or 1-98 for SCHED_FIFO (got {rig.priority})'
+        raise ExperimentError(msg)
+    for name, cpus in (('loop_cpus', rig.loop_cpus), ('emulator_cpus', rig.emulator_cpus)):
+        if cpus and not set(cpus) <= set('0123456789,-'):
+            msg = f'rig {name} must be a CPU list such as 0 or 0-1 (got {cpus!r})'
+            raise ExperimentError(msg)
+    probe = rig.wrap(['true'])
+    if probe != ['true']:
+        result = subprocess.run(probe, capture_output=True, text=True, check=False)
+        if result.returncode != 0:
+            msg = (f'cannot run with SCHED_FIFO priority {rig.priority} / CPUs '
+                   f'{rig.loop_cpus or "any"}: {result.stderr.strip()} (needs root or '
+                   'CAP_SYS_NICE; leave the priority at 0 to run without)')
+            raise ExperimentError(msg)
 
 
 def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
@@ -172,8 +221,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         process of its own, or in this process with ``in_process``).
     rig : RigSettings, optional
         Run against a rig on wall-clock time: ``hardware_bridge`` instead of
-        ``plant_sim``, talking to a target (or to ``dr-rig-emulator``, started too with
-        ``rig.start_emulator``); the scenario's plant must be in ``realtime`` mode.
+        ``plant_sim`` (composed with ``dr_controller`` in ``rig_loop`` unless
+        ``rig.composed`` is false), talking to a target (or to ``dr-rig-emulator``,
+        started too with ``rig.start_emulator``), with the scheduling and pinning of
+        ``rig``; the scenario's plant must be in ``realtime`` mode.
     timeout : float, optional
         Give up after this many seconds of wall time (default: generous, from the
         scenario's duration).
@@ -182,6 +233,8 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
 
     from .monitor import ExperimentMonitor
 
+    if rig is not None:
+        check_realtime(rig)
     out.mkdir(parents=True, exist_ok=True)
     monitors = 2 if bag is not None else 1
     params = write_parameter_file(experiment_document(scenario, monitors=monitors),
@@ -213,8 +266,12 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
             nodes.extend(_in_process_nodes(context))
         else:
             (out / 'logs').mkdir(exist_ok=True)
-            graph = list(NODES) if rig is None else [*NODES[:2], ('dr_plant_sim',
-                                                                 'hardware_bridge')]
+            if rig is None:
+                graph = list(NODES)
+            elif rig.composed:
+                graph = [NODES[1], ('dr_plant_sim', 'rig_loop')]
+            else:
+                graph = [*NODES[:2], ('dr_plant_sim', 'hardware_bridge')]
             if recorder_parameters is not None:
                 graph.insert(0, ('dr_adaptation', 'recorder'))
             for package, name in graph:
@@ -225,8 +282,11 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                     for key, value in (recorder_parameters or {}).items():
                         text = str(value).lower() if isinstance(value, bool) else str(value)
                         arguments += ['-p', f'{key}:={text}']
-                elif name == 'hardware_bridge' and rig is not None:
-                    arguments = ['--ros-args', '-p', f'listen_port:={rig.listen_port}',
+                elif name in ('hardware_bridge', 'rig_loop') and rig is not None:
+                    # rig_loop: the scenario's dr_controller section, and these -p for
+                    # the bridge (only the bridge declares them, but sample_rate_hz)
+                    arguments = [*(ros_args if name == 'rig_loop' else ['--ros-args']),
+                                 '-p', f'listen_port:={rig.listen_port}',
                                  '-p', f'target_port:={rig.target_port}',
                                  '-p', f'sample_rate_hz:={scenario.plant.sample_rate_hz}',
                                  '-p', f'expected_subscribers:={2 + monitors}',
@@ -235,17 +295,23 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                     on_sim_time = rig is None and name != 'plant_sim'
                     arguments = ros_args + (['-p', 'use_sim_time:=true'] if on_sim_time
                                             else [])
-                processes[name] = subprocess.Popen(
-                    [_executable(package, name), *arguments], env=env,
-                    stdout=log_files[name], stderr=subprocess.STDOUT)
+                command = [_executable(package, name), *arguments]
+                if rig is not None and name in ('dr_controller', 'hardware_bridge',
+                                                'rig_loop'):
+                    command = rig.wrap(command)
+                processes[name] = subprocess.Popen(command, env=env, stdout=log_files[name],
+                                                   stderr=subprocess.STDOUT)
         if rig is not None and rig.start_emulator:
             logs['dr-rig-emulator'] = out / 'logs' / 'dr-rig-emulator.log'
             log_files['dr-rig-emulator'] = logs['dr-rig-emulator'].open('wb')
+            emulator = [_executable('dr_plant_sim', 'dr-rig-emulator'), str(params),
+                        '--port', str(rig.target_port), '--bridge-port', str(rig.listen_port),
+                        '--wait-for-bridge', '60', '--summary', str(out / 'rig_emulator.json')]
+            if rig.priority:
+                emulator += ['--priority', str(rig.priority + 1)]
             processes['dr-rig-emulator'] = subprocess.Popen(
-                [_executable('dr_plant_sim', 'dr-rig-emulator'), str(params),
-                 '--port', str(rig.target_port), '--bridge-port', str(rig.listen_port),
-                 '--wait-for-bridge', '60', '--summary', str(out / 'rig_emulator.json')],
-                env=env, stdout=log_files['dr-rig-emulator'], stderr=subprocess.STDOUT)
+                rig.wrap(emulator, emulator=True), env=env,
+                stdout=log_files['dr-rig-emulator'], stderr=subprocess.STDOUT)
         _spin(context, nodes, monitor, processes, logs, started + timeout, executor,
               every_sample=rig is None)
         record = monitor.record()
@@ -320,7 +386,7 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
             code = process.poll()
             if code is None:
                 continue
-            if name in ('plant_sim', 'hardware_bridge', 'dr-rig-emulator',
+            if name in ('plant_sim', 'hardware_bridge', 'rig_loop', 'dr-rig-emulator',
                         'recorder') and code == 0:
                 if not plant_done_at:
                     plant_done_at.append(now)

@@ -10,6 +10,7 @@ background thread was seen to hang at shutdown and is not used.
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable, Sequence
 
@@ -95,26 +96,36 @@ def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.
     return code
 
 
-def run(factory: Callable[[], Node], args: Sequence[str] | None = None,
-        executor: str = 'events',
+def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
+        args: Sequence[str] | None = None, executor: str = 'events',
         setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
-    """``main()`` of a node: init, build, spin, clean up.
+    """``main()`` of a node, or of several composed in one process: init, build, spin.
 
-    Exit codes: what the node asked for (:func:`request_exit`), 2 if building it raised
+    Several factories make one process with one executor (as ros2_control's
+    controller_manager holds the hardware interface and the controllers): messages
+    between them stay in the process. Once the nodes are built, the garbage collector
+    freezes what exists (a full collection of everything rclpy imports takes 15-25 ms
+    here, a stall of the loop); later collections scan only what the loop allocates.
+
+    Exit codes: what a node asked for (:func:`request_exit`), 2 if building one raised
     one of ``setup_errors`` (bad parameters, an unusable input), 130 on Ctrl-C.
     """
+    factories = [factory] if callable(factory) else list(factory)
     rclpy.init(args=args)
-    node = None
+    nodes: list[Node] = []
     try:
         try:
-            node = factory()
+            for make in factories:
+                nodes.append(make())
         except setup_errors as err:
             print(f'error: {err}', file=sys.stderr, flush=True)
             return 2
-        return spin_until_finished(make_executor(executor), [node])
+        gc.collect()
+        gc.freeze()
+        return spin_until_finished(make_executor(executor), nodes)
     except KeyboardInterrupt:
         return 130
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()

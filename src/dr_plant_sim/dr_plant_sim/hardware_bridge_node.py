@@ -33,7 +33,6 @@ only when the controller (and whoever else listens) can answer from the first sa
 
 from __future__ import annotations
 
-import gc
 import math
 import socket
 import sys
@@ -394,22 +393,16 @@ class HardwareBridge(Node):
         super().destroy_node()
 
 
-def _frozen_bridge() -> HardwareBridge:
-    node = HardwareBridge()
-    # A full collection of everything imported takes 15-25 ms here: keep it out of the
-    # loop (collections then only scan the objects made while running).
-    gc.collect()
-    gc.freeze()
-    return node
+def executor_for(argv: Sequence[str]) -> str:
+    """The EventsExecutor, except with ``io_mode:=guard`` on the command line.
+
+    rclpy's EventsExecutor refuses guard conditions, so that mode runs on the
+    SingleThreadedExecutor.
+    """
+    guard = any(item.replace(' ', '').endswith('io_mode:=guard') for item in argv)
+    return 'single' if guard else 'events'
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Entry point of ``hardware_bridge``.
-
-    The EventsExecutor, except with ``io_mode:=guard`` on the command line: rclpy's
-    EventsExecutor refuses guard conditions, so that mode runs on the
-    SingleThreadedExecutor.
-    """
-    argv = sys.argv if args is None else args
-    guard = any(item.replace(' ', '').endswith('io_mode:=guard') for item in argv)
-    return run(_frozen_bridge, args, executor='single' if guard else 'events')
+    """Entry point of ``hardware_bridge``."""
+    return run(HardwareBridge, args, executor=executor_for(sys.argv if args is None else args))

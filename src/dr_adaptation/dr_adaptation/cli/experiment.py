@@ -6,6 +6,10 @@ localhost-only discovery, shows progress while they run, stops them at the end o
 Ctrl-C, and writes ``DIR/summary.json`` and the figures from what went over the topics
 (the same files as ``dr-simulate``), the bag ``DIR/bag`` and its report ``DIR/report``
 (``dr-report``, from the bag alone). ``--in-process`` runs the nodes in this process.
+``--plant rig`` runs ``hardware_bridge`` (composed with ``dr_controller`` in
+``rig_loop`` unless ``--rig-layout separate``) against a real-time target or, with
+``--emulator``, ``dr-rig-emulator``; ``--rt-priority`` and the ``--*-cpus`` options apply
+SCHED_FIFO and CPU pinning to the loop.
 """
 
 from __future__ import annotations
@@ -61,6 +65,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--rig-ports', nargs=2, type=int, default=(47000, 47001),
                         metavar=('LISTEN', 'TARGET'),
                         help='UDP ports: the bridge listens on LISTEN, the target on TARGET')
+    parser.add_argument('--rig-layout', choices=('composed', 'separate'), default='composed',
+                        help='with --plant rig: hardware_bridge and dr_controller in one '
+                        'process (rig_loop, the default: the fastest) or as two')
+    parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                        help='with --plant rig: run the loop under SCHED_FIFO priority N '
+                        '(1-98, the emulator at N + 1; needs root or CAP_SYS_NICE); 0 = off')
+    parser.add_argument('--loop-cpus', default='', metavar='LIST',
+                        help='with --plant rig: pin the loop process(es) to these CPUs '
+                        '(taskset list, e.g. 0)')
+    parser.add_argument('--emulator-cpus', default='', metavar='LIST',
+                        help='with --emulator: pin the emulator to these CPUs (e.g. 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     args = parser.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
@@ -80,17 +95,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     for port in args.rig_ports:
         if not 1024 <= port <= 65535:
             fail(f'--rig-ports must be between 1024 and 65535 (got {port})')
+    if args.plant != 'rig' and (args.rt_priority or args.loop_cpus or args.emulator_cpus):
+        fail('--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig')
+    if not 0 <= args.rt_priority <= 98:
+        fail(f'--rt-priority must be 0 (off) or between 1 and 98 (got {args.rt_priority})')
     out = output_dir(args.out)
     from ..experiment import ExperimentError, RigSettings, run_experiment
 
     layout = 'in one process' if args.in_process else 'as separate processes'
+    if args.plant == 'rig':
+        layout += (', hardware_bridge and dr_controller composed (rig_loop)'
+                   if args.rig_layout == 'composed' else '')
+        if args.rt_priority:
+            layout += f', SCHED_FIFO {args.rt_priority}'
     bag = None if args.no_record else out / 'bag'
     print(f'dr-experiment: {scenario.source}, nodes {layout}')
     try:
         result = run_experiment(scenario, out, in_process=args.in_process,
                                 progress=None if args.quiet else _progress_printer(),
                                 domain_id=args.domain_id, bag=bag,
-                                rig=RigSettings(*args.rig_ports, start_emulator=args.emulator)
+                                rig=RigSettings(*args.rig_ports, start_emulator=args.emulator,
+                                                composed=args.rig_layout == 'composed',
+                                                priority=args.rt_priority,
+                                                loop_cpus=args.loop_cpus,
+                                                emulator_cpus=args.emulator_cpus)
                                 if args.plant == 'rig' else None)
     except ExperimentError as err:
         print()
