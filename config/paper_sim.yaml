@@ -90,6 +90,7 @@ adaptation_supervisor:
       max_displacement: 0.05  # [m]
       growth_factor: 3.0
       growth_windows: 4
+      revert_growth: 1.2      # undo a step after which RMS(x_p) > 1.2x its own (0 = never)
     detection:
       window: 2.0             # [s]
     sample_rate_hz: 1000.0

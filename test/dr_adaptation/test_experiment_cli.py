@@ -106,6 +106,48 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     assert any(d.kind.value == 'dr_on' for d in run.decisions)
 
 
+def _realtime_allowed() -> bool:
+    """SCHED_FIFO is allowed here (root or CAP_SYS_NICE) and chrt / taskset exist."""
+    try:
+        return subprocess.run(['chrt', '-f', '1', 'taskset', '-c', '0', 'true'],
+                              capture_output=True, check=False).returncode == 0
+    except OSError:
+        return False
+
+
+def test_rig_acceptance_run_in_real_time_reaches_and_holds_the_noise_floor(tmp_path):
+    # Issue 6's target, the whole 50 s scenario on wall-clock time through the bridge
+    # (composed with the controller in rig_loop) and the UDP path to the emulator:
+    # RMS(x_p) at least 90 % below the nominal DR within 4 steps, then held near the
+    # noise floor with the corrections suspended by (32). With SCHED_FIFO where the
+    # machine allows it (the loop on CPU 0, the emulator on CPU 1), as a lab would run.
+    out = tmp_path / 'rig'
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / 'rig_emulated.yaml'), '--plant', 'rig', '--emulator',
+               '--rig-ports', '47340', '47341', '--out', str(out), '--no-plots']
+    if _realtime_allowed():
+        command += ['--rt-priority', '20', '--loop-cpus', '0', '--emulator-cpus', '1']
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    after = summary['rms']['after_step']
+    assert 1 <= len(after) <= 4
+    assert after[-1] < 0.1 * summary['rms']['nominal_dr']
+    corrections = summary['steps']  # every correction event, applied or not
+    last_step = max(d['sample'] for d in corrections if d['state'] == 'correcting')
+    later = [d for d in corrections if d['sample'] > last_step]
+    assert len(later) >= 3, 'the run ends too soon after the last step to show a hold'
+    assert all(d['state'] == 'holding_noise_floor' for d in later)
+    # Near the floor to the end (the sensors alone read 1e-6 m RMS): no drift, no
+    # amplification in any 2 s after the hold began.
+    run = read_run(out / 'bag')
+    hold = later[0]['sample']
+    for start in range(hold, int(run.sample[-1]) - 2000, 2000):
+        window = run.x_p[(run.sample >= start) & (run.sample < start + 2000)]
+        assert window.size > 1900  # UDP may lose a few samples, not a window
+        assert math.sqrt(float(np.mean(window ** 2))) < 3e-6, f'from sample {start}'
+
+
 def test_dr_experiment_refuses_a_lockstep_scenario_on_a_rig(tmp_path):
     command = [str(Path(sys.executable).with_name('dr-experiment')),
                str(ROOT / 'config' / 'paper_sim.yaml'), '--plant', 'rig', '--out', str(tmp_path)]

@@ -273,6 +273,43 @@ def test_harmonic_steady_state_measure_sees_through_sensor_noise(measure, correc
         assert 'waveform cycle mismatch' in decision.reason and '(30)' in decision.reason
 
 
+def test_a_step_that_leaves_a_larger_residual_is_undone():
+    sup = Supervisor(config())
+    decisions = drive(sup, 15_000)
+    step = next(d for d in decisions if d.state is State.CORRECTING)
+    nominal_pair = tuned_pair(0.52, 780.0 + 45.0, 1.3 + 0.25, F_HAT)
+    # The steady residual after the step is 1.5 times the one it was computed from
+    # (1e-4 m amplitude): the step did not shrink it, so it is undone at the next event.
+    later = drive(sup, 20_000, amplitude_p=lambda s, k, c: 1.5e-4)
+    undo = next(d for d in later if d.kind is EventKind.CORRECTION)
+    assert undo.state is State.REVERTED and undo.pair_changed and undo.step == 0
+    assert (undo.gain, undo.delay) == pytest.approx(nominal_pair, rel=1e-12)
+    assert (undo.k_hat, undo.c_hat) == (780.0 + 45.0, 1.3 + 0.25)
+    assert 'step 1 undone' in undo.reason and '1.5x' in undo.reason
+    assert undo.sample == step.sample + 5000  # checked on the next steady window, T_c later
+    # The next attempt starts from a fresh window and takes the step again.
+    again = drive(sup, 25_000)
+    retaken = next(d for d in again if d.kind is EventKind.CORRECTION)
+    assert retaken.state is State.CORRECTING and retaken.step == 1
+    assert retaken.k_hat == pytest.approx(step.k_hat, rel=1e-9)
+
+
+@pytest.mark.parametrize(('revert_growth', 'amplitude', 'reverted'),
+                         [(None, 1.15e-4, False), (None, 1.25e-4, True), (1.0, 0.9e-4, False),
+                          (1.0, 1.1e-4, True), (2.0, 1.5e-4, False), (0.0, 5e-4, False)])
+def test_revert_growth_sets_how_much_larger_a_residual_undoes_a_step(revert_growth, amplitude,
+                                                                     reverted):
+    # None: the default, 1.2 (a residual that merely did not shrink is kept).
+    safety = {'max_displacement': 0.0}
+    if revert_growth is not None:
+        safety['revert_growth'] = revert_growth
+    sup = Supervisor(config(safety=safety))
+    drive(sup, 15_000)
+    later = drive(sup, 20_000, amplitude_p=lambda s, k, c: amplitude)
+    event = next(d for d in later if d.kind is EventKind.CORRECTION)
+    assert (event.state is State.REVERTED) is reverted
+
+
 def test_a_dead_absorber_sensor_and_an_undamped_nominal_do_not_crash():
     # x_a reads exactly 0: (31) fails (ratio infinite) and says so.
     sup = Supervisor(config(thresholds={'converged_step': 1e-9}))

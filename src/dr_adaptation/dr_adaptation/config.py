@@ -109,6 +109,9 @@ class SafetyConfig(Frozen):
     growth_factor: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 3.0
     #: ...over this many consecutive windows stops the DR.
     growth_windows: Annotated[int, Field(ge=2, le=1000)] = 4
+    #: Undo a step when the steady RMS(x_p) after it is above this factor times the RMS
+    #: it was computed from (a step must shrink the residual, (19)); 0 = never.
+    revert_growth: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.2
 
 
 class DetectionConfig(Frozen):

@@ -101,9 +101,10 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
     -------
     dict
         ``desired_pair``, ``nominal_pair``, ``final_pair``, ``rms`` (``passive``,
-        ``nominal_dr``, ``after_step``), ``steps``, ``spectrum`` (for the desired pair
-        on the real plant, with ``final_effective`` for the realised final pair) and
-        ``reduction``.
+        ``nominal_dr``, ``after_step``, and ``final``: after the last step or undone
+        step), ``steps``, ``spectrum`` (for the desired pair on the real plant, with
+        ``final_effective`` for the realised final pair) and ``reduction`` (of
+        ``final``).
     """
     x = np.asarray(x_p, dtype=float)
     fs = plant.sample_rate_hz
@@ -134,13 +135,19 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
             plant, *effective_pair(plant, *final), thresholds.settle_fraction, cycles,
             frequency)
     reference = nominal_dr if math.isfinite(nominal_dr) else passive
-    final_rms = after_step[-1] if after_step else reference
+    # After the last pair change of a correction event: a step, or a step undone.
+    changes = [d for d in corrections if d.state in (State.CORRECTING, State.REVERTED)]
+    final_rms = reference
+    if changes:
+        later = next((d.sample for d in corrections if d.sample > changes[-1].sample), end)
+        final_rms = window_rms(x, later, length)
     return {
         'desired_pair': pair_dict(*desired),
         'nominal_pair': pair_dict(*nominal),
         'final_pair': pair_dict(*final),
         'frequency_hz': frequency,
-        'rms': {'passive': passive, 'nominal_dr': nominal_dr, 'after_step': after_step},
+        'rms': {'passive': passive, 'nominal_dr': nominal_dr, 'after_step': after_step,
+                'final': final_rms},
         'reduction': {
             'final_vs_nominal_dr': 1.0 - final_rms / reference if reference else math.nan,
             'final_vs_nominal_dr_db': (20.0 * math.log10(final_rms / reference)

@@ -46,6 +46,7 @@ class State(IntEnum):
     CONVERGED = 6  #: the step became negligible; holding and monitoring
     SAFETY_STOP = 7  #: divergence detected, DR disabled
     OFF = 8  #: strategy ``off``: the nominal DR without corrections
+    REVERTED = 9  #: the last step left a larger steady residual; its pair was undone
 
 
 class EventKind(str, Enum):
@@ -112,6 +113,9 @@ class Supervisor:
             self._dr_on_sample + 1, round(config.schedule.correction_start_time * fs) - 1)
         self._last_event = -1
         self._growth: list[float] = []
+        #: (k_hat, c_hat, gain, delay, RMS(x_p) it was computed from) before the last step,
+        #: until the next steady window shows whether the step shrank the residual.
+        self._undo: tuple[float, float, float, float, float] | None = None
         #: (gain, delay, enabled, k_hat, c_hat, step) before the last pair change.
         self._before: tuple[float, float, bool, float, float, int] | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
@@ -304,6 +308,7 @@ class Supervisor:
         # steady-state measure (30) of a noisy residual is large by the noise alone
         # (about sqrt(2) noise / RMS on the waveform), so (30) would wait for ever.
         if rms_p < thresholds.lower:
+            self._undo = None  # the last step (if any) reached the floor
             self._correction_sample = sample + self._interval_samples()
             return self._finish(
                 sample, kind, State.HOLDING_NOISE_FLOOR,
@@ -322,6 +327,21 @@ class Supervisor:
                 f'mismatch {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
         self._correction_sample = sample + self._interval_samples()
+        undo, self._undo = self._undo, None
+        growth = config.safety.revert_growth
+        if undo is not None and growth > 0 and rms_p > growth * undo[4]:
+            # The steady residual after the step is larger than the one it was computed
+            # from: the step did not shrink |Dk|, |Dc| (19), e.g. a window disturbed in
+            # a way (30) did not see. Back to the pair before it; later steps start
+            # again from fresh windows.
+            self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+            self.step -= 1
+            self._growth.clear()
+            return self._finish(
+                sample, kind, State.REVERTED,
+                f'step {self.step + 1} undone: RMS(x_p) {rms_p:.3g} m after it, '
+                f'{rms_p / undo[4]:.3g}x the {undo[4]:.3g} m it was computed from '
+                f'(> {growth:g})', rms_p=rms_p, rms_a=rms_a, changed=True)
         if not rms_p <= thresholds.upper * rms_a:
             return self._finish(
                 sample, kind, State.HOLDING,
@@ -363,6 +383,7 @@ class Supervisor:
             return self._finish(sample, kind, State.INOPERABLE, f'cannot retune: {err}',
                                 rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
                                 dk=result.dk, dc=result.dc)
+        self._undo = (*previous, self.gain, self.delay, rms_p)
         self.gain, self.delay = gain, delay
         self.step += 1
         self._growth.clear()
@@ -391,6 +412,7 @@ class Supervisor:
         (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
          self.step) = self._before
         self._before = None
+        self._undo = None  # a refused step was never in force
         self.state = State.HOLDING
         return decision._replace(
             state=State.HOLDING, reason=f'pair not applied ({why}); holding the previous pair',
