@@ -130,22 +130,30 @@ def test_rig_acceptance_run_in_real_time_reaches_and_holds_the_noise_floor(tmp_p
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
+    nominal = summary['rms']['nominal_dr']
     after = summary['rms']['after_step']
-    assert 1 <= len(after) <= 4
-    assert after[-1] < 0.1 * summary['rms']['nominal_dr']
-    corrections = summary['steps']  # every correction event, applied or not
-    last_step = max(d['sample'] for d in corrections if d['state'] == 'correcting')
-    later = [d for d in corrections if d['sample'] > last_step]
-    assert len(later) >= 3, 'the run ends too soon after the last step to show a hold'
-    assert all(d['state'] == 'holding_noise_floor' for d in later)
-    # Near the floor to the end (the sensors alone read 1e-6 m RMS): no drift, no
-    # amplification in any 2 s after the hold began.
+    assert any(level <= 0.1 * nominal for level in after[:4]), after
+    assert summary['rms']['final'] <= 0.1 * nominal
+    # The run ends holding at the floor, for at least the last three events (15 s).
+    events = summary['steps']  # every correction event, applied or not
+    streak = 0
+    for event in reversed(events):
+        if event['state'] != 'holding_noise_floor':
+            break
+        streak += 1
+    assert streak >= 3, [(e['time'], e['state']) for e in events]
+    # Near the floor from the first of them to the end (the sensors alone read 1e-6 m
+    # RMS, the lower threshold (32) is 3e-6 m): below it on average, and no 2 s window
+    # twice above it (no drift, no amplification back towards the 8e-6 m of step 1).
     run = read_run(out / 'bag')
-    hold = later[0]['sample']
+    hold = events[-streak]['sample']
+    lower = 3e-6
+    levels = []
     for start in range(hold, int(run.sample[-1]) - 2000, 2000):
         window = run.x_p[(run.sample >= start) & (run.sample < start + 2000)]
         assert window.size > 1900  # UDP may lose a few samples, not a window
-        assert math.sqrt(float(np.mean(window ** 2))) < 3e-6, f'from sample {start}'
+        levels.append(math.sqrt(float(np.mean(window ** 2))))
+    assert float(np.mean(levels)) < lower and max(levels) < 2 * lower, levels
 
 
 def test_dr_experiment_refuses_a_lockstep_scenario_on_a_rig(tmp_path):

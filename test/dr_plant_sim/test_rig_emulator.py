@@ -140,7 +140,10 @@ def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path:
     assert counters['duplicate'] == 1 and counters['future'] == 1
     assert counters['heartbeat_gaps'] == 0 and counters['watchdog_trips'] == 0
     assert summary['round_trip_us']['count'] >= 1499
-    assert 990.0 < summary['achieved_rate_hz'] < 1010.0
+    # The schedule: 1 kHz of the target's clock (wall time less the pauses, ``overrun``).
+    assert summary['overrun'] == 'pause' and counters['paused'] >= counters['overruns']
+    target_rate = summary['ticks'] / (summary['ticking_s'] - summary['paused_s'])
+    assert 990.0 < target_rate < 1010.0
     assert 'samples in' in output and 'summary {' in output
 
 
@@ -261,6 +264,49 @@ def test_enable_bit_keepalives_and_waiting_for_the_bridge(client: object,
     counters = summary['counters']
     assert counters['watchdog_trips'] == 0
     assert counters['keepalives'] >= 150
+
+
+@pytest.mark.parametrize('overrun', ['pause', 'catch-up'])
+def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_path: Path,
+                                                           overrun: str) -> None:
+    # SIGSTOP the emulator for 60 ms after sample 300, as the machine might: with
+    # ``pause`` its clock stands still (consecutive timestamps stay T apart, the test's
+    # answers all arrive in time), with ``catch-up`` the late ticks follow at once and
+    # their commands miss (the stall shows in the timestamps).
+    import signal
+
+    emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.8',  # type: ignore[attr-defined]
+                                   '--overrun', overrun, '--watchdog', '1.0')
+    packets: list[SamplePacket] = []
+    heartbeat = 0
+    try:
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            heartbeat += 1
+            answer(client, packet, heartbeat, address=emulator.address)
+            if packet.sequence == 300:
+                emulator.process.send_signal(signal.SIGSTOP)
+                time.sleep(0.06)
+                emulator.process.send_signal(signal.SIGCONT)
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()
+    finally:
+        emulator.kill()
+    assert code == 0, output
+    assert [p.sequence for p in packets] == list(range(800))
+    gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in zip(packets, packets[1:])]
+    missed_after = [p for p in packets[301:360] if p.flags & SampleFlag.COMMAND_MISSED]
+    counters = summary['counters']
+    if overrun == 'pause':
+        assert counters['paused'] >= 1 and summary['paused_s'] >= 0.05
+        assert max(gaps[299:310]) < 1.5 * T  # no jump in the target's time
+        assert len(missed_after) <= 2  # the stall is not the answerer's lateness
+    else:
+        assert counters['paused'] == 0 and summary['paused_s'] == 0.0
+        assert max(gaps[299:310]) > 0.05  # the late tick's timestamp shows the stall
+        assert len(missed_after) >= 40  # the burst: ticks run before their answers come
 
 
 def test_bad_arguments_exit_2(tmp_path: Path) -> None:

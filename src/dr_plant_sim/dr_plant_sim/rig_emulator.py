@@ -21,12 +21,22 @@ So a command that arrives within one period of its sample acts exactly as in the
 offline sampled-data simulation (the physics reference's loop): the real-time link adds
 no delay until it is late.
 
+A real target is never late; this process can be (the machine may not run it for a few
+ms). ``overrun`` says what a tick more than T/2 late does: ``pause`` (the default) starts
+the clock again from that tick, t_0 moving by the lateness, as if the target's time had
+stopped while it was not running: the plant sees no disturbance and the answerer gets a
+whole period for sample k, as from a real target (counted ``paused``, with the time in
+``paused_s``); ``catch-up`` keeps the schedule, so the late ticks follow each other at
+once and their commands miss (the emulator's lateness then acts on the plant as held
+commands, which a real target would not do).
+
 Watchdog: when no valid command packet has arrived for ``watchdog`` seconds (default
 0.1 s; any valid packet counts, the bridge's own zero-force keep-alives included), the
 output is zero and every SamplePacket carries ``WATCHDOG_TRIPPED`` until a valid packet
 arrives again (it re-arms by itself). The output is zero from the first tick after the
 timeout, i.e. at most ``watchdog + T`` (plus the tick's jitter) after the last valid
-packet.
+packet. It counts the target's time: with ``overrun`` pause, the emulator's own pauses
+(below) do not count, so it never trips earlier than on a target that ran throughout.
 
 At the end (after ``duration``, or on SIGINT / SIGTERM) it prints a summary: the counters
 and the jitter of its ticks and the round trip from sending sample k to receiving the
@@ -92,6 +102,8 @@ class EmulatorOptions:
     wait_for_bridge: float = 0.0
     #: [s] after the start whose ticks the counters and timing figures leave out.
     warmup: float = 0.0
+    #: A tick more than T/2 late: ``pause`` the clock from it, or ``catch-up``.
+    overrun: str = 'pause'
 
     def __post_init__(self) -> None:
         for name in ('port', 'bridge_port'):
@@ -99,6 +111,9 @@ class EmulatorOptions:
             if not 0 <= value <= 65535:
                 msg = f'{name} must be in [0, 65535] (got {value})'
                 raise ValueError(msg)
+        if self.overrun not in ('pause', 'catch-up'):
+            msg = f"overrun must be 'pause' or 'catch-up' (got {self.overrun!r})"
+            raise ValueError(msg)
         if not self.watchdog > 0.0:
             msg = f'watchdog must be > 0 s (got {self.watchdog})'
             raise ValueError(msg)
@@ -137,6 +152,7 @@ class EmulatorCounters:
     watchdog_ticks: int = 0  #: ticks with the output zeroed by the watchdog
     saturated: int = 0  #: ticks the actuator clipped the force
     overruns: int = 0  #: ticks that started more than one period late
+    paused: int = 0  #: ticks more than T/2 late from which the clock started again
     malformed: dict[str, int] = field(default_factory=dict)  #: by protocol.Reason value
 
 
@@ -196,6 +212,7 @@ class RigEmulator:
         self._reset_link()
         self.elapsed_s = 0.0  #: wall time of the run [s]
         self.ticking_s = 0.0  #: from the start of the statistics to the last tick [s]
+        self.paused_ns = 0  #: total lateness the clock was paused for (``overrun`` pause)
         self.finished = False
 
     def _reset_link(self) -> None:
@@ -205,6 +222,10 @@ class RigEmulator:
         self._answer_enabled = False
         self._keepalive = False  # the newest packet was a bridge keep-alive
         self._last_valid_ns: int | None = None
+        #: Pauses of the clock (``overrun`` pause) in all, and up to the last valid packet:
+        #: the watchdog counts the target's time, which stands still in a pause.
+        self._paused_total_ns = 0
+        self._paused_at_last_valid_ns = 0
         self._heartbeat: int | None = None
         self._tripped = False
 
@@ -243,6 +264,7 @@ class RigEmulator:
                 continue
             counters.commands_received += 1
             self._last_valid_ns = now
+            self._paused_at_last_valid_ns = self._paused_total_ns
             heartbeat = packet.heartbeat
             if self._heartbeat is not None:
                 gap = (heartbeat - self._heartbeat - 1) % (1 << 32)
@@ -349,7 +371,8 @@ class RigEmulator:
         period = self._period_ns
         watchdog = self._watchdog_ns
         lateness_log = self.tick_lateness_ns
-        t0 = time.perf_counter_ns()
+        pause = self.options.overrun == 'pause'
+        t0 = started = time.perf_counter_ns()
         self._last_valid_ns = t0  # the watchdog counts from the start
         m = plant.read()
         first_flags = SampleFlag.LAST if n == 1 else SampleFlag.NONE
@@ -365,6 +388,7 @@ class RigEmulator:
                 counters = self.counters = EmulatorCounters()
                 lateness_log = self.tick_lateness_ns = array('q')
                 self.round_trip_ns = array('q')
+                self.paused_ns = 0
                 stats_start = t0 + (k - 1) * period
             deadline = t0 + k * period
             now = self._wait_until(deadline)
@@ -373,8 +397,15 @@ class RigEmulator:
             lateness_log.append(lateness)
             if lateness > period:
                 counters.overruns += 1
+            if pause and lateness > period // 2:
+                t0 += lateness  # the target's time stood still while it was not running
+                self.paused_ns += lateness
+                self._paused_total_ns += lateness
+                counters.paused += 1
             flags = SampleFlag.NONE
-            if now - self._last_valid_ns > watchdog:
+            silent = (now - self._last_valid_ns
+                      - (self._paused_total_ns - self._paused_at_last_valid_ns))
+            if silent > watchdog:  # of the target's time
                 if not self._tripped:
                     counters.watchdog_trips += 1
                     self._tripped = True
@@ -411,7 +442,7 @@ class RigEmulator:
             # The answer to the last sample, for the round-trip figures.
             self._wait_until(time.perf_counter_ns() + 2 * period)
             self._drain()
-        self.elapsed_s = (time.perf_counter_ns() - t0) * 1.0e-9
+        self.elapsed_s = (time.perf_counter_ns() - started) * 1.0e-9
         return counters
 
     def summary(self) -> dict[str, Any]:
@@ -424,11 +455,14 @@ class RigEmulator:
             'samples': self.counters.samples_sent,
             'ticks': ticks,
             'elapsed_s': self.elapsed_s,
+            'ticking_s': self.ticking_s,
             'achieved_rate_hz': rate,
             'sample_rate_hz': self.config.sample_rate_hz,
             'watchdog_s': self.options.watchdog,
             'spin_s': self.options.spin,
             'warmup_s': self.options.warmup,
+            'overrun': self.options.overrun,
+            'paused_s': self.paused_ns * 1.0e-9,
             'missed_fraction': self.counters.missed / ticks if ticks else 0.0,
             #: Missed although the answerer had at least T/2: what the link is to blame for.
             'missed_link_fraction': ((self.counters.missed - self.counters.missed_short)
@@ -454,7 +488,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f'{c["keepalives"]}, malformed {c["malformed"] or 0}',
         f'  watchdog ({summary["watchdog_s"]:g} s): {c["watchdog_trips"]} trips, '
         f'{c["watchdog_ticks"]} ticks zeroed; saturated {c["saturated"]}; overruns '
-        f'{c["overruns"]}; send errors {c["send_errors"]}',
+        f'{c["overruns"]}; paused {c["paused"]} ({summary["paused_s"]:.3f} s, '
+        f'{summary["overrun"]}); send errors {c["send_errors"]}',
     ]
     for name in ('tick_lateness_us', 'round_trip_us'):
         q = summary[name]
@@ -489,6 +524,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--warmup', type=float, default=0.0, metavar='S',
                         help='leave the first S seconds out of the counters and timing '
                              'figures (default 0)')
+    parser.add_argument('--overrun', choices=('pause', 'catch-up'), default='pause',
+                        help='a tick more than T/2 late: start the clock again from it, as a '
+                        'real target that is never late (pause, default), or keep the '
+                        'schedule (catch-up: the late ticks run at once, their commands miss)')
     parser.add_argument('--priority', type=int, default=0, metavar='N',
                         help='run with the real-time scheduling policy SCHED_FIFO at priority '
                              'N (1-99; needs the permission; default 0: normal scheduling)')
@@ -510,7 +549,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   watchdog=args.watchdog, spin=args.spin,
                                   duration=args.duration,
                                   wait_for_bridge=args.wait_for_bridge,
-                                  warmup=args.warmup)
+                                  warmup=args.warmup, overrun=args.overrun)
         emulator = RigEmulator(plant, options)
     except (ValueError, OSError) as err:
         print(f'dr-rig-emulator: error: {err}', file=sys.stderr, flush=True)
