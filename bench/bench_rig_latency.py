@@ -156,11 +156,13 @@ CONFIGS = {c.name: c for c in (
     Config('poll-rt', 'bridge', 'timer', realtime=True),
     Config('composed', 'composed'),
     Config('composed-rt', 'composed', realtime=True),
+    Config('composed-1core', 'composed', cpus=('0', '0', '')),
     Config('composed-1core-rt', 'composed', cpus=('0', '0', ''), realtime=True),
     Config('composed-split-rt', 'composed', cpus=('1', '0', ''), realtime=True),
 )}
 DEFAULT = ('timer', 'timer-rt', 'echo', 'echo-1core', 'thread', 'guard-single', 'poll',
-           'thread-single', 'thread-1core', 'thread-ros1core', 'composed', 'echo-rt',
+           'thread-single', 'thread-1core', 'thread-ros1core', 'composed', 'composed-1core',
+           'echo-rt',
            'thread-rt', 'thread-1core-rt', 'thread-ros1core-rt', 'poll-rt', 'composed-rt',
            'composed-1core-rt', 'composed-split-rt')
 

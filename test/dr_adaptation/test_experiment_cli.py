@@ -120,13 +120,13 @@ def test_rig_acceptance_run_in_real_time_reaches_and_holds_the_noise_floor(tmp_p
     # (composed with the controller in rig_loop) and the UDP path to the emulator:
     # RMS(x_p) at least 90 % below the nominal DR within 4 steps, then held near the
     # noise floor with the corrections suspended by (32). With SCHED_FIFO where the
-    # machine allows it (the loop on CPU 0, the emulator on CPU 1), as a lab would run.
+    # machine allows it, the loop and the emulator pinned to CPU 0 (README: the fastest here).
     out = tmp_path / 'rig'
     command = [str(Path(sys.executable).with_name('dr-experiment')),
                str(ROOT / 'config' / 'rig_emulated.yaml'), '--plant', 'rig', '--emulator',
                '--rig-ports', '47340', '47341', '--out', str(out), '--no-plots']
     if _realtime_allowed():
-        command += ['--rt-priority', '20', '--loop-cpus', '0', '--emulator-cpus', '1']
+        command += ['--rt-priority', '20', '--loop-cpus', '0', '--emulator-cpus', '0']
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())

@@ -296,7 +296,7 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
         emulator.kill()
     assert code == 0, output
     assert [p.sequence for p in packets] == list(range(800))
-    gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in zip(packets, packets[1:])]
+    gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in zip(packets, packets[1:], strict=False)]
     missed_after = [p for p in packets[301:360] if p.flags & SampleFlag.COMMAND_MISSED]
     counters = summary['counters']
     if overrun == 'pause':
