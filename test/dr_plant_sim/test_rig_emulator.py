@@ -12,6 +12,7 @@ lateness) rather than the machine's jitter.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import struct
 import time
@@ -271,8 +272,8 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
                                                            overrun: str) -> None:
     # SIGSTOP the emulator for 60 ms after sample 300, as the machine might: with
     # ``pause`` its clock stands still (consecutive timestamps stay T apart, the test's
-    # answers all arrive in time), with ``catch-up`` the late ticks follow at once and
-    # their commands miss (the stall shows in the timestamps).
+    # answers all arrive in time), with ``catch-up`` the late ticks follow at once (the
+    # stall shows in the timestamps) and commands that come later than that miss.
     import signal
 
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.8',  # type: ignore[attr-defined]
@@ -296,7 +297,7 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
         emulator.kill()
     assert code == 0, output
     assert [p.sequence for p in packets] == list(range(800))
-    gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in zip(packets, packets[1:], strict=False)]
+    gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in itertools.pairwise(packets)]
     missed_after = [p for p in packets[301:360] if p.flags & SampleFlag.COMMAND_MISSED]
     counters = summary['counters']
     if overrun == 'pause':
@@ -306,7 +307,9 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
     else:
         assert counters['paused'] == 0 and summary['paused_s'] == 0.0
         assert max(gaps[299:310]) > 0.05  # the late tick's timestamp shows the stall
-        assert len(missed_after) >= 40  # the burst: ticks run before their answers come
+        # ... and the ticks it owes follow back to back (how many of their commands miss
+        # then depends on how fast this test answers: not asserted).
+        assert sum(gap < T / 2 for gap in gaps[300:370]) >= 40
 
 
 def test_bad_arguments_exit_2(tmp_path: Path) -> None:
