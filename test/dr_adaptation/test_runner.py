@@ -161,6 +161,26 @@ def test_rig_scenario_reaches_the_noise_floor_offline_and_holds_there():
         assert final < scenario.supervisor.thresholds.lower
 
 
+def test_a_pair_the_controller_would_refuse_is_held_offline_as_in_the_graph():
+    # With f^ detected there is no scenario check of max_delay against the tuned delay:
+    # here the nominal pair's 70.9 ms does not fit a 50 ms buffer. dr_controller refuses
+    # such a set and the supervisor holds (supervisor_node); the offline runners do the
+    # same instead of failing, each with its own scenario's max_delay.
+    overrides = ['adaptation_supervisor.nominal.frequency_hz=0.0',
+                 'dr_controller.max_delay=0.05', 'plant_sim.duration=12.0']
+    small = load_scenario(CONFIG / 'paper_sim.yaml', overrides)
+    record = run_scenario(small)
+    on = next(d for d in record.decisions if d.kind is EventKind.DR_ON)
+    assert on.state is State.HOLDING and not on.pair_changed
+    assert 'max_delay = 0.05' in on.reason and 'holding the previous pair' in on.reason
+    assert not record.gain.any()  # the DR never switched on
+    large = load_scenario(CONFIG / 'paper_sim.yaml', overrides[:1] + overrides[2:])
+    batch = run_batch([small, large])
+    assert [(d.sample, d.state, d.reason) for d in batch.decisions[0]] == [
+        (d.sample, d.state, d.reason) for d in record.decisions]
+    assert any(d.kind is EventKind.DR_ON and d.pair_changed for d in batch.decisions[1])
+
+
 def test_batch_runs_many_scenarios_like_single_runs():
     base = load_scenario(CONFIG / 'paper_sim.yaml', ['plant_sim.duration=26.0'])
     variants = [

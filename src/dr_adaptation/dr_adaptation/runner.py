@@ -16,6 +16,8 @@ import numpy as np
 from dr_controller.delay_law import (
     BatchDelayBuffer,
     DelayedFeedbackController,
+    InvalidPairError,
+    check_pair,
     delayed_feedback,
     saturate,
     split_delay,
@@ -76,10 +78,13 @@ def run_scenario(scenario: Scenario, progress: Progress | None = None,
         if k == next_event:
             start = max(0, k + 1 - supervisor.history_length)
             last = supervisor.on_event(k, x_p[start:k + 1], x_a[start:k + 1])
-            decisions.append(last)
             if last.pair_changed:
-                controller.set_pair(last.gain, last.delay, from_sample=k + 1,
-                                    enabled=last.enabled)
+                try:
+                    controller.set_pair(last.gain, last.delay, from_sample=k + 1,
+                                        enabled=last.enabled)
+                except InvalidPairError as err:  # as dr_controller refuses it: hold
+                    last = supervisor.refuse(last, str(err))
+            decisions.append(last)
             next_event = last.next_event_sample
         command = controller.command(k)
         u[k], gain[k], delay[k] = command.u, command.gain, command.delay
@@ -129,6 +134,7 @@ def run_batch(scenarios: Sequence[Scenario], block: int = 256) -> BatchRecord:
     delay = np.array([s.controller.delay for s in scenarios], dtype=float)
     enabled = np.array([s.controller.enabled for s in scenarios], dtype=bool)
     max_force = np.array([s.controller.max_force for s in scenarios], dtype=float)
+    max_delays = [s.controller.max_delay for s in scenarios]
     capacity = max(2, max(math.floor(s.controller.max_delay * fs) + 2 for s in scenarios))
     buffer = BatchDelayBuffer(capacity, count)
     next_events = np.array([s.next_event_sample for s in supervisors])
@@ -169,10 +175,15 @@ def run_batch(scenarios: Sequence[Scenario], block: int = 256) -> BatchRecord:
                 sup = supervisors[i]
                 start = max(0, k + 1 - sup.history_length)
                 decision = sup.on_event(k, x_p[i, start:k + 1], x_a[i, start:k + 1])
-                decisions[i].append(decision)
+                if decision.pair_changed:
+                    try:  # each scenario's own controller limits, as run_scenario
+                        check_pair(decision.gain, decision.delay, max_delays[i])
+                    except InvalidPairError as err:
+                        decision = sup.refuse(decision, str(err))
                 if decision.pair_changed:
                     gain[i], delay[i] = decision.gain, decision.delay
                     enabled[i] = decision.enabled
+                decisions[i].append(decision)
                 next_events[i] = decision.next_event_sample
             whole, alpha, active = split()
             waiting = next_events[next_events >= 0]

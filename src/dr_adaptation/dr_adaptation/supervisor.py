@@ -17,6 +17,7 @@ runs the checks (30)-(32), measures G^ (22) and applies the recursive step (28),
 from __future__ import annotations
 
 import math
+from collections import deque
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
@@ -112,7 +113,8 @@ class Supervisor:
         self._correction_start = max(
             self._dr_on_sample + 1, round(config.schedule.correction_start_time * fs) - 1)
         self._last_event = -1
-        self._growth: list[float] = []
+        #: RMS(x_p) of the last growth_windows monitoring windows (safety routine).
+        self._growth: deque[float] = deque(maxlen=config.safety.growth_windows)
         #: (k_hat, c_hat, gain, delay, RMS(x_p) it was computed from) before the last step,
         #: until the next steady window shows whether the step shrank the residual.
         self._undo: tuple[float, float, float, float, float] | None = None
@@ -214,7 +216,7 @@ class Supervisor:
         if self.gain != 0 and self.enabled:
             self._growth.append(rms_p)
             safety = self.config.safety
-            recent = self._growth[-safety.growth_windows:]
+            recent = list(self._growth)
             growing = len(recent) == safety.growth_windows and all(
                 b > a for a, b in zip(recent, recent[1:], strict=False))
             if (growing and recent[0] > 0 and recent[-1] / recent[0] >= safety.growth_factor

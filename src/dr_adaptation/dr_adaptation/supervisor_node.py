@@ -62,6 +62,9 @@ def format_decision(decision: Decision) -> str:
     return text
 
 
+#: How many recent decisions :attr:`SupervisorNode.decisions` keeps (hours of them).
+DECISIONS_KEPT = 10_000
+
 class SupervisorNode(Node):
     """The adaptation supervisor node (see the module docstring)."""
 
@@ -70,7 +73,9 @@ class SupervisorNode(Node):
         self.config = declare_model(self, SupervisorConfig,
                                     read_only=tuple(model_defaults(SupervisorConfig)))
         self.rate = self.config.sample_rate_hz
-        self.decisions: list[Decision] = []
+        #: The most recent decisions (inspection, tests); the full record is the
+        #: adaptation_status topic (and the bag). Bounded: a node may run for days.
+        self.decisions: deque[Decision] = deque(maxlen=DECISIONS_KEPT)
         self._status = self.create_publisher(AdaptationStatus, ADAPTATION_STATUS, STATUS_QOS)
         service = f'/{self.config.controller_node}/set_parameters_atomically'
         self._client = self.create_client(SetParametersAtomically, service)

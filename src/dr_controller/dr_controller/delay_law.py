@@ -44,6 +44,20 @@ class InvalidPairError(DelayLawError, ValueError):
     """A (gain, delay) pair outside the allowed range; the pair in force is unchanged."""
 
 
+def check_pair(gain: float, delay: float, max_delay: float) -> None:
+    """Raise :class:`InvalidPairError` unless g is finite and 0 <= tau <= max_delay [s].
+
+    The rule every user of the law applies to a new pair (the controller node, the
+    offline runners), so that a pair one refuses the others refuse too.
+    """
+    if not (_is_real(gain) and math.isfinite(gain)):
+        msg = f'gain must be a finite number of N/m (got {gain!r})'
+        raise InvalidPairError(msg)
+    if not (_is_real(delay) and 0.0 <= delay <= max_delay):
+        msg = f'delay must be in [0, max_delay = {max_delay}] s (got {delay!r})'
+        raise InvalidPairError(msg)
+
+
 # -- the law --------------------------------------------------------------------------
 
 
@@ -489,12 +503,7 @@ class DelayedFeedbackController:
         self._saturations = 0
 
     def _check_pair(self, gain: float, delay: float) -> None:
-        if not (_is_real(gain) and math.isfinite(gain)):
-            msg = f'gain must be a finite number of N/m (got {gain!r})'
-            raise InvalidPairError(msg)
-        if not (_is_real(delay) and 0.0 <= delay <= self._max_delay):
-            msg = f'delay must be in [0, max_delay = {self._max_delay}] s (got {delay!r})'
-            raise InvalidPairError(msg)
+        check_pair(gain, delay, self._max_delay)
 
     def _apply(self, gain: float, delay: float) -> None:
         self._gain = gain
