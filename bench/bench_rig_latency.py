@@ -159,6 +159,9 @@ CONFIGS = {c.name: c for c in (
     Config('composed-1core', 'composed', cpus=('0', '0', '')),
     Config('composed-1core-rt', 'composed', cpus=('0', '0', ''), realtime=True),
     Config('composed-split-rt', 'composed', cpus=('1', '0', ''), realtime=True),
+    Config('composed-poll-1core', 'composed', 'timer', cpus=('0', '0', '')),
+    Config('composed-poll-1core-rt', 'composed', 'timer', cpus=('0', '0', ''),
+           realtime=True),
 )}
 DEFAULT = ('timer', 'timer-rt', 'echo', 'echo-1core', 'thread', 'guard-single', 'poll',
            'thread-single', 'thread-1core', 'thread-ros1core', 'composed', 'composed-1core',

@@ -156,6 +156,27 @@ def test_rig_acceptance_run_in_real_time_reaches_and_holds_the_noise_floor(tmp_p
     assert float(np.mean(levels)) < lower and max(levels) < 2 * lower, levels
 
 
+@pytest.mark.parametrize(('scenario', 'options', 'expected'), [
+    # a 2-core machine has no CPU 7
+    ('rig_emulated.yaml', ['--plant', 'rig', '--loop-cpus', '7'], 'on CPUs 7'),
+    ('rig_emulated.yaml', ['--plant', 'rig', '--emulator', '--emulator-cpus', '0;1'],
+     'emulator_cpus must be a CPU list'),
+    ('rig_emulated.yaml', ['--plant', 'rig', '--rt-priority', '99'],
+     '--rt-priority must be 0 (off) or between 1 and 98'),
+    ('paper_sim.yaml', ['--rt-priority', '5'],
+     '--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig'),
+])
+def test_dr_experiment_checks_the_rig_scheduling_before_starting(tmp_path, scenario, options,
+                                                                 expected):
+    out = tmp_path / 'rig'
+    command = [str(Path(sys.executable).with_name('dr-experiment')),
+               str(ROOT / 'config' / scenario), '--out', str(out), *options]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert expected in result.stderr
+    assert not out.exists()  # nothing started, nothing written
+
+
 def test_dr_experiment_refuses_a_lockstep_scenario_on_a_rig(tmp_path):
     command = [str(Path(sys.executable).with_name('dr-experiment')),
                str(ROOT / 'config' / 'paper_sim.yaml'), '--plant', 'rig', '--out', str(tmp_path)]

@@ -129,13 +129,18 @@ def check_realtime(rig: RigSettings) -> None:
         if cpus and not set(cpus) <= set('0123456789,-'):
             msg = f'rig {name} must be a CPU list such as 0 or 0-1 (got {cpus!r})'
             raise ExperimentError(msg)
-    probe = rig.wrap(['true'])
-    if probe != ['true']:
+    for emulator in (False, True):
+        probe = rig.wrap(['true'], emulator=emulator)
+        if probe == ['true']:
+            continue
         result = subprocess.run(probe, capture_output=True, text=True, check=False)
         if result.returncode != 0:
-            msg = (f'cannot run with SCHED_FIFO priority {rig.priority} / CPUs '
-                   f'{rig.loop_cpus or "any"}: {result.stderr.strip()} (needs root or '
-                   'CAP_SYS_NICE; leave the priority at 0 to run without)')
+            what = (f'the emulator on CPUs {rig.emulator_cpus}' if emulator else
+                    f'the loop with SCHED_FIFO priority {rig.priority or "off"} on CPUs '
+                    f'{rig.loop_cpus or "any"}')
+            msg = (f'cannot run {what}: {result.stderr.strip()} (SCHED_FIFO needs root or '
+                   'CAP_SYS_NICE, a CPU list only CPUs this machine has; leave the '
+                   'priority at 0 and the CPU lists empty to run without)')
             raise ExperimentError(msg)
 
 

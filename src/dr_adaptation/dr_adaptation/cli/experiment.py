@@ -99,8 +99,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         fail('--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig')
     if not 0 <= args.rt_priority <= 98:
         fail(f'--rt-priority must be 0 (off) or between 1 and 98 (got {args.rt_priority})')
+    from ..experiment import ExperimentError, RigSettings, check_realtime, run_experiment
+
+    rig = None
+    if args.plant == 'rig':
+        rig = RigSettings(*args.rig_ports, start_emulator=args.emulator,
+                          composed=args.rig_layout == 'composed', priority=args.rt_priority,
+                          loop_cpus=args.loop_cpus, emulator_cpus=args.emulator_cpus)
+        try:
+            check_realtime(rig)  # before anything starts or is written
+        except ExperimentError as err:
+            fail(str(err))
     out = output_dir(args.out)
-    from ..experiment import ExperimentError, RigSettings, run_experiment
 
     layout = 'in one process' if args.in_process else 'as separate processes'
     if args.plant == 'rig':
@@ -113,13 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = run_experiment(scenario, out, in_process=args.in_process,
                                 progress=None if args.quiet else _progress_printer(),
-                                domain_id=args.domain_id, bag=bag,
-                                rig=RigSettings(*args.rig_ports, start_emulator=args.emulator,
-                                                composed=args.rig_layout == 'composed',
-                                                priority=args.rt_priority,
-                                                loop_cpus=args.loop_cpus,
-                                                emulator_cpus=args.emulator_cpus)
-                                if args.plant == 'rig' else None)
+                                domain_id=args.domain_id, bag=bag, rig=rig)
     except ExperimentError as err:
         print()
         fail(f'the experiment failed: {err}', code=1)
