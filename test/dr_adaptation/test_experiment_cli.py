@@ -165,6 +165,8 @@ def test_rig_acceptance_run_in_real_time_reaches_and_holds_the_noise_floor(tmp_p
      '--rt-priority must be 0 (off) or between 1 and 98'),
     ('paper_sim.yaml', ['--rt-priority', '5'],
      '--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig'),
+    ('rig_emulated.yaml', ['--plant', 'rig', '--emulator-cpus', '0'],
+     '--emulator-cpus goes with --emulator'),
 ])
 def test_dr_experiment_checks_the_rig_scheduling_before_starting(tmp_path, scenario, options,
                                                                  expected):

@@ -167,18 +167,47 @@ def test_a_pair_the_controller_would_refuse_is_held_offline_as_in_the_graph():
     # such a set and the supervisor holds (supervisor_node); the offline runners do the
     # same instead of failing, each with its own scenario's max_delay.
     overrides = ['adaptation_supervisor.nominal.frequency_hz=0.0',
-                 'dr_controller.max_delay=0.05', 'plant_sim.duration=12.0']
+                 'dr_controller.max_delay=0.05', 'plant_sim.duration=22.0']
     small = load_scenario(CONFIG / 'paper_sim.yaml', overrides)
     record = run_scenario(small)
     on = next(d for d in record.decisions if d.kind is EventKind.DR_ON)
     assert on.state is State.HOLDING and not on.pair_changed
     assert 'max_delay = 0.05' in on.reason and 'holding the previous pair' in on.reason
-    assert not record.gain.any()  # the DR never switched on
+    assert not record.gain.any()  # the DR never switched on...
+    # ...and no correction is computed from the passive response after 15 s.
+    assert not any(d.kind is EventKind.CORRECTION for d in record.decisions)
     large = load_scenario(CONFIG / 'paper_sim.yaml', overrides[:1] + overrides[2:])
     batch = run_batch([small, large])
     assert [(d.sample, d.state, d.reason) for d in batch.decisions[0]] == [
         (d.sample, d.state, d.reason) for d in record.decisions]
     assert any(d.kind is EventKind.DR_ON and d.pair_changed for d in batch.decisions[1])
+
+
+def test_summary_leaves_undone_steps_out_of_after_step_and_reports_the_final_level(paper):
+    # Piecewise-constant |x_p| (the RMS of a window is then that constant exactly):
+    # passive 10, nominal DR 5, after step 1: 1, after step 2: 2 (worse), undone at 25 s
+    # (back to step 1's pair): 1 to the end.
+    scenario, record, _ = paper
+    from dr_adaptation.supervisor import Decision
+
+    def decision(sample, kind, state, step):
+        return Decision(sample, sample / 1000.0, kind, state, '', step, 300.0, 0.07, True,
+                        True, 825.0, 1.55, math.nan, math.nan, complex(math.nan, math.nan),
+                        math.nan, math.nan, 7.53, sample + 1)
+
+    x_p = np.concatenate([np.full(5000, 10.0), np.full(10000, -5.0), np.full(5000, 1.0),
+                          np.full(5000, 2.0), np.full(5000, 1.0)])
+    decisions = [decision(4999, EventKind.DR_ON, State.WAITING_STEADY_STATE, 0),
+                 decision(14999, EventKind.CORRECTION, State.CORRECTING, 1),
+                 decision(19999, EventKind.CORRECTION, State.CORRECTING, 2),
+                 decision(24999, EventKind.CORRECTION, State.REVERTED, 1)]
+    summary = experiment_summary(scenario.plant, scenario.supervisor, x_p, decisions)
+    levels = summary['rms']
+    assert (levels['passive'], levels['nominal_dr']) == (10.0, 5.0)
+    assert levels['after_step'] == [1.0]  # step 2 was undone: not a step in force
+    assert levels['final'] == 1.0
+    assert summary['reduction']['final_vs_nominal_dr'] == pytest.approx(0.8, rel=1e-12)
+    assert [d['state'] for d in summary['steps']] == ['correcting', 'correcting', 'reverted']
 
 
 def test_batch_runs_many_scenarios_like_single_runs():

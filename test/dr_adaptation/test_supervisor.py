@@ -159,7 +159,11 @@ def test_single_step_is_applied_once():
     sup = Supervisor(config(correction={'strategy': 'single_step'}))
     decisions = drive(sup, 40_000)
     steps = [d for d in decisions if d.kind is EventKind.CORRECTION]
-    assert len(steps) == 1 and steps[0].pair_changed
+    assert steps[0].pair_changed and steps[0].state is State.CORRECTING
+    assert not any(d.pair_changed for d in steps[1:])
+    # One more correction event checks the step (revert_growth), then none.
+    kept = [d for d in steps if d.state is State.HOLDING]
+    assert len(kept) == 1 and 'last step kept' in kept[0].reason and kept[0] is steps[-1]
     assert decisions[-1].state is State.HOLDING
 
 
@@ -292,6 +296,43 @@ def test_a_step_that_leaves_a_larger_residual_is_undone():
     retaken = next(d for d in again if d.kind is EventKind.CORRECTION)
     assert retaken.state is State.CORRECTING and retaken.step == 1
     assert retaken.k_hat == pytest.approx(step.k_hat, rel=1e-9)
+
+
+def test_steps_undone_twice_in_a_row_stop_the_corrections():
+    # A step that always leaves a larger residual: taken, undone, taken again, undone,
+    # then no more steps (not an endless take-and-undo).
+    sup = Supervisor(config())
+    decisions = drive(sup, 14_999)
+    bad = lambda s, k_hat, c_hat: 1e-4 if k_hat == 825.0 else 1.5e-4  # noqa: E731
+    decisions += drive(sup, 60_000, amplitude_p=bad)
+    events = [(d.state, d.step) for d in decisions if d.kind is EventKind.CORRECTION]
+    assert events == [(State.CORRECTING, 1), (State.REVERTED, 0), (State.CORRECTING, 1),
+                      (State.REVERTED, 0)]
+    last_undo = [d for d in decisions if d.state is State.REVERTED][-1]
+    assert '2 steps undone in a row: no more steps' in last_undo.reason
+    assert decisions[-1].kind is EventKind.MONITOR and decisions[-1].state is State.HOLDING
+    assert (sup.k_hat, sup.c_hat) == (825.0, 1.55)
+
+
+def test_max_steps_counts_undone_steps_and_the_last_one_is_checked():
+    sup = Supervisor(config(correction={'max_steps': 1}))
+    decisions = drive(sup, 14_999)
+    bad = lambda s, k_hat, c_hat: 1e-4 if k_hat == 825.0 else 1.5e-4  # noqa: E731
+    decisions += drive(sup, 60_000, amplitude_p=bad)
+    events = [(d.state, d.step) for d in decisions if d.kind is EventKind.CORRECTION]
+    assert events == [(State.CORRECTING, 1), (State.REVERTED, 0)]
+    assert 'no steps left' in next(d for d in decisions if d.state is State.REVERTED).reason
+
+
+def test_a_refused_revert_keeps_the_step_under_check():
+    sup = Supervisor(config())
+    drive(sup, 14_999)
+    later = drive(sup, 19_999, amplitude_p=lambda s, k, c: 1.5e-4)
+    undo = next(d for d in later if d.state is State.REVERTED)
+    held = sup.refuse(undo, 'controller busy')
+    assert held.state is State.HOLDING and sup.step == 1 and sup.k_hat != 825.0
+    again = drive(sup, 25_000, amplitude_p=lambda s, k, c: 1.5e-4)
+    assert next(d for d in again if d.kind is EventKind.CORRECTION).state is State.REVERTED
 
 
 @pytest.mark.parametrize(('revert_growth', 'amplitude', 'reverted'),

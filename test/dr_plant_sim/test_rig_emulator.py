@@ -142,7 +142,8 @@ def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path:
     assert counters['heartbeat_gaps'] == 0 and counters['watchdog_trips'] == 0
     assert summary['round_trip_us']['count'] >= 1499
     # The schedule: 1 kHz of the target's clock (wall time less the pauses, ``overrun``).
-    assert summary['overrun'] == 'pause' and counters['paused'] >= counters['overruns']
+    assert summary['overrun'] == 'pause'
+    assert summary['paused_s'] >= 0.5e-3 * counters['paused']  # each pause is > T/2
     target_rate = summary['ticks'] / (summary['ticking_s'] - summary['paused_s'])
     assert 990.0 < target_rate < 1010.0
     assert 'samples in' in output and 'summary {' in output
@@ -310,6 +311,44 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
         # ... and the ticks it owes follow back to back (how many of their commands miss
         # then depends on how fast this test answers: not asserted).
         assert sum(gap < T / 2 for gap in gaps[300:370]) >= 40
+
+
+def test_watchdog_after_a_pause_counts_from_a_packet_read_during_it(client: object,
+                                                                    tmp_path: Path) -> None:
+    # The emulator is stopped for 60 ms; a valid packet arrives during the stop (read
+    # when it resumes), then nothing more: the watchdog must trip WATCHDOG of the
+    # target's time after that packet, not WATCHDOG after it less the pause.
+    import signal
+
+    emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.8',  # type: ignore[attr-defined]
+                                   '--watchdog', str(WATCHDOG))
+    packets: list[SamplePacket] = []
+    heartbeat = 0
+    try:
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            if packet.sequence <= 300:
+                heartbeat += 1
+                answer(client, packet, heartbeat, address=emulator.address)
+            if packet.sequence == 300:
+                emulator.process.send_signal(signal.SIGSTOP)
+                time.sleep(0.03)
+                heartbeat += 1  # a duplicate answer is still a valid packet
+                answer(client, packet, heartbeat, address=emulator.address)
+                time.sleep(0.03)
+                emulator.process.send_signal(signal.SIGCONT)
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()
+    finally:
+        emulator.kill()
+    assert code == 0, output
+    assert summary['counters']['paused'] >= 1
+    resumed = packets[301]  # the first tick after the stop, when the packet was read
+    first_zero = next(p for p in packets if p.flags & SampleFlag.WATCHDOG_TRIPPED)
+    waited = (first_zero.timestamp_ns - resumed.timestamp_ns) * 1e-9
+    assert WATCHDOG <= waited <= WATCHDOG + 0.01, waited
 
 
 def test_bad_arguments_exit_2(tmp_path: Path) -> None:

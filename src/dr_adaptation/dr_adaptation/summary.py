@@ -119,8 +119,15 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
     passive = window_rms(x, on.sample, length) if on is not None else window_rms(x, end, length)
     first = applied[0].sample if applied else end
     nominal_dr = window_rms(x, first, length) if on is not None else math.nan
+    # Pair changes of the corrections: steps, and steps undone (safety.revert_growth).
+    changes = [d for d in corrections if d.state in (State.CORRECTING, State.REVERTED)]
+    # The steps in force at the end, in order (step 1, 2, ...): undone ones left out.
+    followers = [*changes[1:], None]
+    kept = [d for d, after in zip(changes, followers, strict=True)
+            if d.state is State.CORRECTING
+            and (after is None or after.state is not State.REVERTED)]
     after_step = []
-    for step in applied:
+    for step in kept:
         later = next((d.sample for d in corrections if d.sample > step.sample), end)
         after_step.append(window_rms(x, later, length))
     desired = desired_pair(plant)
@@ -136,7 +143,6 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
             frequency)
     reference = nominal_dr if math.isfinite(nominal_dr) else passive
     # After the last pair change of a correction event: a step, or a step undone.
-    changes = [d for d in corrections if d.state in (State.CORRECTING, State.REVERTED)]
     final_rms = reference
     if changes:
         later = next((d.sample for d in corrections if d.sample > changes[-1].sample), end)

@@ -83,6 +83,8 @@ class Decision(NamedTuple):
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
+#: After this many steps undone in a row the supervisor takes no more steps (holds).
+MAX_REVERTS_IN_A_ROW = 2
 _new_decision = tuple.__new__
 
 
@@ -118,6 +120,10 @@ class Supervisor:
         #: (k_hat, c_hat, gain, delay, RMS(x_p) it was computed from) before the last step,
         #: until the next steady window shows whether the step shrank the residual.
         self._undo: tuple[float, float, float, float, float] | None = None
+        self._reverted: tuple[float, float, float, float, float] | None = None
+        self._taken = 0  #: steps taken, undone ones included (what max_steps counts)
+        self._steps_done = False  #: no step after the one in force (its check pending)
+        self._reverts_in_a_row = 0
         #: (gain, delay, enabled, k_hat, c_hat, step) before the last pair change.
         self._before: tuple[float, float, bool, float, float, int] | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
@@ -187,6 +193,7 @@ class Supervisor:
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
         self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step)
+        self._before_counts = (self._taken, self._steps_done, self._reverts_in_a_row)
         # One pass over the new samples: the peak is NaN or inf if any sample is.
         peak = max(float(np.abs(xp[-since_last:]).max()), float(np.abs(xa[-since_last:]).max()))
         if not math.isfinite(peak):
@@ -310,12 +317,16 @@ class Supervisor:
         # steady-state measure (30) of a noisy residual is large by the noise alone
         # (about sqrt(2) noise / RMS on the waveform), so (30) would wait for ever.
         if rms_p < thresholds.lower:
-            self._undo = None  # the last step (if any) reached the floor
-            self._correction_sample = sample + self._interval_samples()
-            return self._finish(
-                sample, kind, State.HOLDING_NOISE_FLOOR,
-                f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)',
-                rms_p=rms_p, rms_a=rms_a)
+            if self._undo is not None:  # the last step reached the floor: it stays
+                self._undo, self._reverts_in_a_row = None, 0
+            reason = f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)'
+            if self._steps_done:
+                self._correction_sample = None
+                reason += '; no steps left'
+            else:
+                self._correction_sample = sample + self._interval_samples()
+            return self._finish(sample, kind, State.HOLDING_NOISE_FLOOR, reason, rms_p=rms_p,
+                                rms_a=rms_a)
         period = self._period_samples()
         measure = (harmonic_cycle_mismatch
                    if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
@@ -328,22 +339,39 @@ class Supervisor:
                 f'not in steady state: {thresholds.steady_state_measure.value} cycle '
                 f'mismatch {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
-        self._correction_sample = sample + self._interval_samples()
         undo, self._undo = self._undo, None
         growth = config.safety.revert_growth
         if undo is not None and growth > 0 and rms_p > growth * undo[4]:
             # The steady residual after the step is larger than the one it was computed
             # from: the step did not shrink |Dk|, |Dc| (19), e.g. a window disturbed in
-            # a way (30) did not see. Back to the pair before it; later steps start
-            # again from fresh windows.
+            # a way (30) did not see. Back to the pair before it; a later step starts
+            # again from fresh windows, unless this was the last step allowed or the
+            # previous attempt was undone too.
             self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
             self.step -= 1
             self._growth.clear()
+            self._reverted = undo
+            self._reverts_in_a_row += 1
+            reason = (f'step {self.step + 1} undone: RMS(x_p) {rms_p:.3g} m after it, '
+                      f'{rms_p / undo[4]:.3g}x the {undo[4]:.3g} m it was computed from '
+                      f'(> {growth:g})')
+            if self._steps_done or self._reverts_in_a_row >= MAX_REVERTS_IN_A_ROW:
+                self._correction_sample = None
+                reason += ('; no steps left' if self._steps_done else
+                           f'; {self._reverts_in_a_row} steps undone in a row: no more steps')
+            else:
+                self._correction_sample = sample + self._interval_samples()  # (29), this pair
+            return self._finish(sample, kind, State.REVERTED, reason, rms_p=rms_p, rms_a=rms_a,
+                                changed=True)
+        if undo is not None:
+            self._reverts_in_a_row = 0  # the step is kept
+        if self._steps_done:
+            self._correction_sample = None
             return self._finish(
-                sample, kind, State.REVERTED,
-                f'step {self.step + 1} undone: RMS(x_p) {rms_p:.3g} m after it, '
-                f'{rms_p / undo[4]:.3g}x the {undo[4]:.3g} m it was computed from '
-                f'(> {growth:g})', rms_p=rms_p, rms_a=rms_a, changed=True)
+                sample, kind, State.HOLDING,
+                f'no steps left; the last step kept (RMS(x_p) {rms_p:.3g} m after it)',
+                rms_p=rms_p, rms_a=rms_a)
+        self._correction_sample = sample + self._interval_samples()
         if not rms_p <= thresholds.upper * rms_a:
             return self._finish(
                 sample, kind, State.HOLDING,
@@ -388,15 +416,15 @@ class Supervisor:
         self._undo = (*previous, self.gain, self.delay, rms_p)
         self.gain, self.delay = gain, delay
         self.step += 1
+        self._taken += 1
         self._growth.clear()
         max_steps = config.correction.max_steps
         reason = f'step {self.step}: dk = {result.dk:.4g} N/m, dc = {result.dc:.4g} N s/m'
         if config.correction.strategy is Strategy.SINGLE_STEP or (
-                max_steps and self.step >= max_steps):
-            self._correction_sample = None
+                max_steps and self._taken >= max_steps):
+            self._steps_done = True  # one more correction event: the revert check
             reason += ' (last step)'
-        else:
-            self._correction_sample = sample + self._interval_samples()
+        self._correction_sample = sample + self._interval_samples()
         return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
                             g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
 
@@ -414,7 +442,15 @@ class Supervisor:
         (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
          self.step) = self._before
         self._before = None
-        self._undo = None  # a refused step was never in force
+        self._taken, self._steps_done, self._reverts_in_a_row = self._before_counts
+        if decision.state is State.REVERTED:  # the step stays in force: check it again
+            self._undo = self._reverted
+            if self._correction_sample is None:
+                self._correction_sample = decision.sample + self._interval_samples()
+        else:
+            self._undo = None  # a refused step was never in force
+        if decision.kind is EventKind.DR_ON:
+            self._correction_sample = None  # no corrections of a DR that is not on
         self.state = State.HOLDING
         return decision._replace(
             state=State.HOLDING, reason=f'pair not applied ({why}); holding the previous pair',
@@ -434,9 +470,10 @@ class Supervisor:
                 dk: float = math.nan, dc: float = math.nan, changed: bool = False,
                 final: bool = False) -> Decision:
         """Record the new state, schedule the next event and build the decision."""
-        if state is State.CORRECTING and self._correction_sample is None:
-            self.state = State.HOLDING  # what the monitors report after the last step
-        elif state is State.CORRECTING:
+        changing = state in (State.CORRECTING, State.REVERTED)
+        if changing and self._correction_sample is None:
+            self.state = State.HOLDING  # what the monitors report after the last change
+        elif changing:
             self.state = State.WAITING_STEADY_STATE
         else:
             self.state = state

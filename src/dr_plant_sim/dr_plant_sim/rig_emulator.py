@@ -401,6 +401,9 @@ class RigEmulator:
                 t0 += lateness  # the target's time stood still while it was not running
                 self.paused_ns += lateness
                 self._paused_total_ns += lateness
+                if self._last_valid_ns > deadline:
+                    # A packet read during the pause: only the pause after it counts.
+                    self._paused_at_last_valid_ns += self._last_valid_ns - deadline
                 counters.paused += 1
             flags = SampleFlag.NONE
             silent = (now - self._last_valid_ns

@@ -97,6 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             fail(f'--rig-ports must be between 1024 and 65535 (got {port})')
     if args.plant != 'rig' and (args.rt_priority or args.loop_cpus or args.emulator_cpus):
         fail('--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig')
+    if args.emulator_cpus and not args.emulator:
+        fail('--emulator-cpus goes with --emulator (a real target is not pinned from here)')
     if not 0 <= args.rt_priority <= 98:
         fail(f'--rt-priority must be 0 (off) or between 1 and 98 (got {args.rt_priority})')
     from ..experiment import ExperimentError, RigSettings, check_realtime, run_experiment

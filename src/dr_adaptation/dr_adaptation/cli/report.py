@@ -57,9 +57,6 @@ def reduction_table(summary: dict[str, Any]) -> dict[str, Any]:
     rows = [row('passive', passive), row('nominal DR', nominal)]
     rows += [row(f'after step {i}', value)
              for i, value in enumerate(levels['after_step'], start=1)]
-    final = levels.get('final')  # differs when the last pair change undid a step
-    if final is not None and levels['after_step'] and final != levels['after_step'][-1]:
-        rows.append(row('final (a step undone)', final))
 
     def steps_to(fraction: float) -> int | None:
         if not (nominal and math.isfinite(nominal)):
