@@ -208,6 +208,10 @@ def test_summary_leaves_undone_steps_out_of_after_step_and_reports_the_final_lev
     assert levels['final'] == 1.0
     assert summary['reduction']['final_vs_nominal_dr'] == pytest.approx(0.8, rel=1e-12)
     assert [d['state'] for d in summary['steps']] == ['correcting', 'correcting', 'reverted']
+    # A run that ends before its first correction: no steps, the final level is the
+    # nominal DR's (what a short rig run gives).
+    early = experiment_summary(scenario.plant, scenario.supervisor, x_p[:12000], decisions[:1])
+    assert early['rms']['after_step'] == [] and early['rms']['final'] == 5.0
 
 
 def test_batch_runs_many_scenarios_like_single_runs():

@@ -122,7 +122,7 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
     # Pair changes of the corrections: steps, and steps undone (safety.revert_growth).
     changes = [d for d in corrections if d.state in (State.CORRECTING, State.REVERTED)]
     # The steps in force at the end, in order (step 1, 2, ...): undone ones left out.
-    followers = [*changes[1:], None]
+    followers = [*changes[1:], None] if changes else []
     kept = [d for d, after in zip(changes, followers, strict=True)
             if d.state is State.CORRECTING
             and (after is None or after.state is not State.REVERTED)]
