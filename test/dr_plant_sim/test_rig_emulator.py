@@ -17,9 +17,10 @@ import math
 import struct
 import time
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import pytest
 from dr_plant_sim.protocol import (
@@ -68,11 +69,43 @@ def answer(sock: object, packet: SamplePacket, heartbeat: int, u: float | None =
                 address)
 
 
+def exchange(client: object, emulator: object,
+             on_packet: Callable[[SamplePacket], None]) -> tuple[list[SamplePacket], int, str,
+                                                                 dict[str, Any]]:
+    """Receive every sample up to LAST, ``on_packet`` answering; then the emulator's end.
+
+    Returns the packets, the emulator's exit code, its output and its JSON summary; the
+    emulator is killed if anything fails on the way.
+    """
+    packets: list[SamplePacket] = []
+    try:
+        deadline = time.monotonic() + 30.0
+        while (packet := rig.receive(client, deadline)) is not None:
+            packets.append(packet)
+            on_packet(packet)
+            if packet.flags & SampleFlag.LAST:
+                break
+        code, output, summary = emulator.finish()  # type: ignore[attr-defined]
+    finally:
+        emulator.kill()  # type: ignore[attr-defined]
+    return packets, code, output, summary
+
+
+class Answerer:
+    """Answers samples as a bridge would, numbering its packets (heartbeat)."""
+
+    def __init__(self, client: object, emulator: object) -> None:
+        self.client, self.address, self.heartbeat = client, emulator.address, 0  # type: ignore[attr-defined]
+
+    def __call__(self, packet: SamplePacket, **kwargs: Any) -> None:
+        self.heartbeat += 1
+        answer(self.client, packet, self.heartbeat, address=self.address, **kwargs)
+
+
 def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path: Path) -> None:
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '1.5',  # type: ignore[attr-defined]
                                    '--watchdog', str(WATCHDOG))
-    packets: list[SamplePacket] = []
-    heartbeat = 0
+    reply = Answerer(client, emulator)
     garbage = [
         b'',  # short
         b'DRCP\x01',  # short
@@ -83,26 +116,17 @@ def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path:
     ]
     nan_body = struct.pack('<4sHHQdI', b'DRCP', 1, 1, 1, math.nan, 0)
     garbage.append(nan_body + struct.pack('<I', zlib.crc32(nan_body)))  # NaN u
-    try:
-        deadline = time.monotonic() + 30.0
-        while (packet := rig.receive(client, deadline)) is not None:
-            packets.append(packet)
-            if packet.sequence == 300:
-                for data in garbage:
-                    client.sendto(data, emulator.address)  # type: ignore[attr-defined]
-            heartbeat += 1
-            answer(client, packet, heartbeat, address=emulator.address)
-            if packet.sequence == 600:  # once more: a duplicate, and one for the future
-                heartbeat += 1
-                answer(client, packet, heartbeat, address=emulator.address)
-                heartbeat += 1
-                answer(client, packet._replace(sequence=650), heartbeat,
-                       address=emulator.address)
-            if packet.flags & SampleFlag.LAST:
-                break
-        code, output, summary = emulator.finish()
-    finally:
-        emulator.kill()
+
+    def on_packet(packet: SamplePacket) -> None:
+        if packet.sequence == 300:
+            for data in garbage:
+                client.sendto(data, emulator.address)  # type: ignore[attr-defined]
+        reply(packet)
+        if packet.sequence == 600:  # once more: a duplicate, and one for the future
+            reply(packet)
+            reply(packet._replace(sequence=650))
+
+    packets, code, output, summary = exchange(client, emulator, on_packet)
     assert code == 0, output
     # Every sample, in order, once; LAST on the last only.
     assert [p.sequence for p in packets] == list(range(1500))
@@ -153,24 +177,18 @@ def test_watchdog_zeroes_the_output_in_the_stated_time_and_rearms(client: object
                                                                    tmp_path: Path) -> None:
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '1.2',  # type: ignore[attr-defined]
                                    '--watchdog', str(WATCHDOG))
-    packets: list[SamplePacket] = []
-    heartbeat = 0
-    last_answered = -1
-    try:
-        deadline = time.monotonic() + 30.0
-        while (packet := rig.receive(client, deadline)) is not None:
-            packets.append(packet)
-            k = packet.sequence
-            if k <= 400 or k >= 800:  # silent for 0.4 s in between
-                heartbeat += 1
-                answer(client, packet, heartbeat, address=emulator.address)
-                if k <= 400:
-                    last_answered = k
-            if packet.flags & SampleFlag.LAST:
-                break
-        code, output, summary = emulator.finish()
-    finally:
-        emulator.kill()
+    reply = Answerer(client, emulator)
+    answered: list[int] = []
+
+    def on_packet(packet: SamplePacket) -> None:
+        k = packet.sequence
+        if k <= 400 or k >= 800:  # silent for 0.4 s in between
+            reply(packet)
+            if k <= 400:
+                answered.append(k)
+
+    packets, code, output, summary = exchange(client, emulator, on_packet)
+    last_answered = answered[-1] if answered else -1
     assert code == 0, output
     by_k = {p.sequence: p for p in packets}
     assert last_answered == 400 and len(by_k) == 1200
@@ -279,23 +297,16 @@ def test_a_stalled_emulator_pauses_its_clock_or_catches_up(client: object, tmp_p
 
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.8',  # type: ignore[attr-defined]
                                    '--overrun', overrun, '--watchdog', '1.0')
-    packets: list[SamplePacket] = []
-    heartbeat = 0
-    try:
-        deadline = time.monotonic() + 30.0
-        while (packet := rig.receive(client, deadline)) is not None:
-            packets.append(packet)
-            heartbeat += 1
-            answer(client, packet, heartbeat, address=emulator.address)
-            if packet.sequence == 300:
-                emulator.process.send_signal(signal.SIGSTOP)
-                time.sleep(0.06)
-                emulator.process.send_signal(signal.SIGCONT)
-            if packet.flags & SampleFlag.LAST:
-                break
-        code, output, summary = emulator.finish()
-    finally:
-        emulator.kill()
+    reply = Answerer(client, emulator)
+
+    def on_packet(packet: SamplePacket) -> None:
+        reply(packet)
+        if packet.sequence == 300:
+            emulator.process.send_signal(signal.SIGSTOP)
+            time.sleep(0.06)
+            emulator.process.send_signal(signal.SIGCONT)
+
+    packets, code, output, summary = exchange(client, emulator, on_packet)
     assert code == 0, output
     assert [p.sequence for p in packets] == list(range(800))
     gaps = [(b.timestamp_ns - a.timestamp_ns) * 1e-9 for a, b in itertools.pairwise(packets)]
@@ -322,27 +333,19 @@ def test_watchdog_after_a_pause_counts_from_a_packet_read_during_it(client: obje
 
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '0.8',  # type: ignore[attr-defined]
                                    '--watchdog', str(WATCHDOG))
-    packets: list[SamplePacket] = []
-    heartbeat = 0
-    try:
-        deadline = time.monotonic() + 30.0
-        while (packet := rig.receive(client, deadline)) is not None:
-            packets.append(packet)
-            if packet.sequence <= 300:
-                heartbeat += 1
-                answer(client, packet, heartbeat, address=emulator.address)
-            if packet.sequence == 300:
-                emulator.process.send_signal(signal.SIGSTOP)
-                time.sleep(0.03)
-                heartbeat += 1  # a duplicate answer is still a valid packet
-                answer(client, packet, heartbeat, address=emulator.address)
-                time.sleep(0.03)
-                emulator.process.send_signal(signal.SIGCONT)
-            if packet.flags & SampleFlag.LAST:
-                break
-        code, output, summary = emulator.finish()
-    finally:
-        emulator.kill()
+    reply = Answerer(client, emulator)
+
+    def on_packet(packet: SamplePacket) -> None:
+        if packet.sequence <= 300:
+            reply(packet)
+        if packet.sequence == 300:
+            emulator.process.send_signal(signal.SIGSTOP)
+            time.sleep(0.03)
+            reply(packet)  # a duplicate answer is still a valid packet
+            time.sleep(0.03)
+            emulator.process.send_signal(signal.SIGCONT)
+
+    packets, code, output, summary = exchange(client, emulator, on_packet)
     assert code == 0, output
     assert summary['counters']['paused'] >= 1
     resumed = packets[301]  # the first tick after the stop, when the packet was read
