@@ -11,6 +11,7 @@
   <exec_depend>dr_interfaces</exec_depend>
   <exec_depend>dr_plant_sim</exec_depend>
   <exec_depend>dr_controller</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosbags (bag reading/writing) has no rosdep key: it is a pip dependency,
        pinned in the repository's requirements.txt (pip install rosbags). -->

@@ -63,7 +63,8 @@ def test_the_core_imports_no_rclpy() -> None:
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
-@pytest.mark.parametrize('msgtype', [*bag.DR_TYPES, bag.CLOCK_TYPE, bag.PARAMETER_EVENT_TYPE])
+@pytest.mark.parametrize('msgtype', [*bag.DR_TYPES, bag.CLOCK_TYPE, bag.PARAMETER_EVENT_TYPE,
+                                     bag.DIAGNOSTICS_TYPE])
 def test_type_hash_is_the_one_rosidl_generated(msgtype: str) -> None:
     # rosidl writes each type's RIHS01 hash into share/<pkg>/msg/<Type>.json; rclpy
     # reports that one on the graph (checked live in test_recorder.py).

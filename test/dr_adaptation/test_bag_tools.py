@@ -90,7 +90,7 @@ def test_export_writes_one_csv_per_topic_that_reads_back_exactly(bags, tmp_path)
     assert export_cli.main([str(path), '--out', str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.glob('*.csv'))
     assert names == ['actuation.csv', 'adaptation_status.csv', 'clock.csv',
-                     'displacements.csv', 'parameter_events.csv']
+                     'diagnostics.csv', 'displacements.csv', 'parameter_events.csv']
     with (tmp_path / 'displacements.csv').open() as stream:
         rows = list(csv.DictReader(stream))
     assert list(rows[0])[:3] == ['sample', 'time', 'timestamp_ns']

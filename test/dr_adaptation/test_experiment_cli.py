@@ -104,6 +104,28 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     run = read_run(out / 'bag')
     assert run.x_p.size >= 0.9 * 7000  # UDP on a loaded machine may lose a few
     assert any(d.kind.value == 'dr_on' for d in run.decisions)
+    # The bridge's counters are in the bag too, once a second: the emulator's missed
+    # commands among them (what explains an excursion of the residual afterwards).
+    seconds = _link_diagnostics(out / 'bag')
+    assert len(seconds) >= 5
+    assert all('target_missed_samples' in values for values in seconds), seconds[0].keys()
+
+
+def _link_diagnostics(path: Path) -> list[dict[str, str]]:
+    """The key-value pairs of every recorded ``rig link`` diagnostic status."""
+    from dr_adaptation.bag import open_reader
+
+    seconds = []
+    reader = open_reader(path)
+    try:
+        connections = [c for c in reader.connections if c.topic == '/diagnostics']
+        for connection, _, data in reader.messages(connections=connections):
+            array = reader.deserialize(data, connection.msgtype)
+            seconds += [{kv.key: kv.value for kv in status.values}
+                        for status in array.status if 'rig link' in status.name]
+    finally:
+        reader.close()
+    return seconds
 
 
 def _realtime_allowed() -> bool:

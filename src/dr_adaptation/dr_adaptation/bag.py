@@ -80,6 +80,7 @@ ACTUATION_TYPE = 'dr_interfaces/msg/ActuationCommand'
 STATUS_TYPE = 'dr_interfaces/msg/AdaptationStatus'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 DR_TYPES = (DISPLACEMENT_TYPE, ACTUATION_TYPE, STATUS_TYPE)
 
 #: File beside the bag's storage files: the scenario (ROS parameter file) of the run.
@@ -116,6 +117,9 @@ CLOCK_QOS = _qos(QosHistory.KEEP_LAST, 1, QosReliability.BEST_EFFORT, QosDurabil
 #: rclpy's ``qos_profile_parameter_events``.
 PARAMETER_EVENTS_QOS = _qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE,
                             QosDurability.VOLATILE)
+#: ``hardware_bridge``'s diagnostics publisher (depth 10, rclpy's defaults otherwise).
+DIAGNOSTICS_QOS = _qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE,
+                       QosDurability.VOLATILE)
 
 
 class TopicSpec(NamedTuple):
@@ -135,6 +139,9 @@ TOPICS: dict[str, TopicSpec] = {
     '/clock': TopicSpec('/clock', CLOCK_TYPE, CLOCK_QOS, True),
     '/parameter_events': TopicSpec('/parameter_events', PARAMETER_EVENT_TYPE,
                                    PARAMETER_EVENTS_QOS, False),
+    # On a rig: the bridge's counters once a second (lost, late, the target's missed
+    # commands and watchdog, latency); filed at the newest sample time, like parameters.
+    'diagnostics': TopicSpec('/diagnostics', DIAGNOSTICS_TYPE, DIAGNOSTICS_QOS, False),
 }
 
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 from dr_controller.node_runtime import make_executor, request_exit, spin_until_finished
 from dr_controller.topics import (
     ACTUATION,
@@ -59,6 +60,7 @@ from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSa
 from .bag import TOPICS, BagError, BagWriter, leading_time_ns, software_version, write_provenance
 
 PARAMETER_EVENTS = '/parameter_events'
+DIAGNOSTICS = 'diagnostics'  #: as hardware_bridge publishes it
 #: ``/clock`` is best effort (CLOCK_QOS); a deeper reader queue than rclpy's time source
 #: uses keeps a burst of clock messages instead of the newest one only.
 RECORD_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -71,6 +73,7 @@ SUBSCRIPTIONS = {
     ADAPTATION_STATUS: (AdaptationStatus, STATUS_QOS),
     CLOCK: (ClockMsg, RECORD_CLOCK_QOS),
     PARAMETER_EVENTS: (ParameterEvent, qos_profile_parameter_events),
+    DIAGNOSTICS: (DiagnosticArray, QoSProfile(depth=10)),  # a rig's hardware_bridge
 }
 #: The recorder subscribes to displacements at the latest this long after it started [s].
 GATE_TIMEOUT_S = 10.0
