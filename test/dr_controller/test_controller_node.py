@@ -467,3 +467,23 @@ def test_lockstep_samples_past_the_buffer_while_held_do_not_crash_the_node(harne
     after = h.commands[11:]
     assert after[0].sample == 11 + h.controller.skipped_commands
     assert_commands(after, range(after[0].sample, 220), 100.0, 0.0102, x_a_known)
+
+
+@pytest.mark.parametrize(('executable', 'override', 'expected'), [
+    # rclpy range-checks an override at declaration (inclusive bounds): named, exit 2
+    ('dr_controller', 'max_delay:=-1.0', 'dr_controller.max_delay: -1.0 is outside the '
+     'allowed range 0 to 60'),
+    # a bound rclpy lets through (exclusive in the model): pydantic names it
+    ('hardware_bridge', 'sample_rate_hz:=0.0', 'hardware_bridge.sample_rate_hz: Input '
+     'should be greater than 0'),
+])
+def test_an_out_of_range_override_is_a_named_error_not_a_traceback(executable, override,
+                                                                   expected):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    command = [str(Path(sys.executable).with_name(executable)), '--ros-args', '-p', override]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert expected in result.stderr and 'Traceback' not in result.stderr

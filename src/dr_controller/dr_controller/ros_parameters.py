@@ -24,7 +24,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -115,6 +115,15 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
                 node.declare_parameter(prefix + name, default, descriptor)
         except InvalidParameterTypeException as err:
             msg = f'{node.get_name()}.{prefix}{name}: expected {_TYPE_WORDS[kind]} ({err})'
+            raise ParameterError(msg) from None
+        except InvalidParameterValueException:
+            # rclpy checks an override against the descriptor's range itself; name the
+            # field and its range as the model's own validation does.
+            low, high = _bounds(info)
+            value = node._parameter_overrides.get(prefix + name)  # noqa: SLF001
+            shown = value.value if value is not None else '?'
+            msg = (f'{node.get_name()}.{prefix}{name}: {shown!r} is outside the allowed '
+                   f'range {low:g} to {high:g}')
             raise ParameterError(msg) from None
     return read_model(node, model, prefix=prefix)
 
