@@ -33,11 +33,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 from dr_controller.node_runtime import make_executor, request_exit, spin_until_finished
+from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
@@ -48,7 +49,9 @@ from dr_controller.topics import (
     STATUS_QOS,
 )
 from dr_controller.wire import decode_displacement
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterEvent
+from dr_plant_sim.config import Frozen
+from pydantic import Field
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
@@ -83,41 +86,38 @@ DRAIN_QUIET_S = 0.2
 DRAIN_MAX_S = 3.0
 
 
+class RecorderConfig(Frozen):
+    """The recorder's parameters (all read-only: they are fixed for a bag)."""
+
+    bag_path: str = Field('', description='bag directory to create')
+    storage: str = Field('mcap', description='storage plugin: mcap or sqlite3')
+    flush_period: Annotated[float, Field(ge=0.01, le=1.0, allow_inf_nan=False)] = Field(
+        0.5, description='close a split file after this much data (and wall time) [s]')
+    overwrite: bool = Field(False, description='replace an existing bag at bag_path')
+    merge: bool = Field(True, description='merge the split files into one on a clean close')
+    scenario_file: str = Field('', description='scenario (parameter file) to store beside '
+                               'the bag')
+    idle_timeout: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = Field(
+        0.0, description='close and exit after this long without messages [s]; 0 = never')
+    min_free_mb: float = Field(64.0, description='refuse to start with less free disk '
+                               'space [MiB]')
+
+
 class RecorderNode(Node):
     """The recorder (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
-        fixed = {'read_only': True}
-        self.declare_parameter('bag_path', '', ParameterDescriptor(
-            description='bag directory to create', **fixed))
-        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
-            description='storage plugin: mcap or sqlite3', **fixed))
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            description='close a split file after this much data (and wall time) [s]',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0)],
-            **fixed))
-        self.declare_parameter('overwrite', False, ParameterDescriptor(
-            description='replace an existing bag at bag_path', **fixed))
-        self.declare_parameter('merge', True, ParameterDescriptor(
-            description='merge the split files into one on a clean close', **fixed))
-        self.declare_parameter('scenario_file', '', ParameterDescriptor(
-            description='scenario (parameter file) to store beside the bag', **fixed))
-        self.declare_parameter('idle_timeout', 0.0, ParameterDescriptor(
-            description='close and exit after this long without messages [s]; 0 = never',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)],
-            **fixed))
-        self.declare_parameter('min_free_mb', 64.0, ParameterDescriptor(
-            description='refuse to start with less free disk space [MiB]', **fixed))
-        value = self.get_parameter
-        bag_path = str(value('bag_path').value)
+        config = declare_model(self, RecorderConfig,
+                               read_only=tuple(model_defaults(RecorderConfig)))
+        bag_path = config.bag_path
         if not bag_path:
             msg = 'bag_path is required (the bag directory to create)'
             raise ValueError(msg)
-        storage = str(value('storage').value)
-        self.flush_period = float(value('flush_period').value)
-        self.idle_timeout = float(value('idle_timeout').value)
-        scenario_file = str(value('scenario_file').value)
+        storage = config.storage
+        self.flush_period = config.flush_period
+        self.idle_timeout = config.idle_timeout
+        scenario_file = config.scenario_file
         scenario_text = None
         if scenario_file:
             try:
@@ -129,10 +129,9 @@ class RecorderNode(Node):
         specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
         version = software_version()
         self.writer = BagWriter(
-            bag_path, specs, storage=storage, overwrite=bool(value('overwrite').value),
-            merge=bool(value('merge').value),
+            bag_path, specs, storage=storage, overwrite=config.overwrite, merge=config.merge,
             custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
-            min_free_bytes=int(float(value('min_free_mb').value) * 2**20))
+            min_free_bytes=int(config.min_free_mb * 2**20))
         write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
                          extra={'scenario_source': scenario_file or None,
                                 'flush_period': self.flush_period, 'storage': storage})

@@ -31,11 +31,12 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
 
 from builtin_interfaces.msg import Time
 from dr_controller.node_runtime import request_exit, run
 from dr_controller.parameters import ParameterError
+from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import (
     ADAPTATION_STATUS,
     CLOCK,
@@ -44,7 +45,7 @@ from dr_controller.topics import (
     SAMPLE_QOS,
     STATUS_QOS,
 )
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from pydantic import Field
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
@@ -52,6 +53,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+
+from .config import Frozen
 
 SAMPLE_TYPE = 'dr_interfaces/msg/DisplacementSample'
 EVENT_START = 3  #: AdaptationStatus.EVENT_START
@@ -122,52 +125,50 @@ def load_samples(path: str | Path) -> list[RecordedSample]:
     return samples
 
 
+class BagPlayerConfig(Frozen):
+    """The bag player's parameters (all read-only)."""
+
+    bag_path: str = Field('', description='bag directory to play')
+    mode: str = Field('lockstep', description='lockstep (wait for the supervisor at its '
+                      'events) or timed')
+    rate: Annotated[float, Field(ge=1e-3, le=1e6, allow_inf_nan=False)] = Field(
+        1.0, description='timed mode: speed factor over the recorded timing')
+    clock_every: Annotated[int, Field(ge=0, le=1_000_000)] = Field(
+        10, description='publish /clock every this many samples (0 = never)')
+    expected_subscribers: Annotated[int, Field(ge=0, le=1000)] = Field(
+        1, description='subscribers of displacements to wait for before starting')
+    wait_for_node: str = Field('', description='also wait until this node subscribes to '
+                               'displacements (a killed process stays in the subscriber '
+                               'count until its DDS lease ends)')
+    start_timeout: float = Field(60.0, description='wall time to wait for subscribers (and '
+                                 'the START status) [s]')
+    status_timeout: float = Field(10.0, description='lockstep: wall time to wait for a '
+                                  'decision [s]')
+    exit_when_done: bool = Field(True, description='exit after the last sample')
+
+
 class BagPlayerNode(Node):
     """The bag player (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('bag_player', **kwargs)
-        fixed = {'read_only': True}
-        self.declare_parameter('bag_path', '', ParameterDescriptor(
-            description='bag directory to play', **fixed))
-        self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
-            description='lockstep (wait for the supervisor at its events) or timed', **fixed))
-        self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='timed mode: speed factor over the recorded timing',
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e6)],
-            **fixed))
-        self.declare_parameter('clock_every', 10, ParameterDescriptor(
-            description='publish /clock every this many samples (0 = never)',
-            integer_range=[IntegerRange(from_value=0, to_value=1_000_000)], **fixed))
-        self.declare_parameter('expected_subscribers', 1, ParameterDescriptor(
-            description='subscribers of displacements to wait for before starting',
-            integer_range=[IntegerRange(from_value=0, to_value=1000)], **fixed))
-        self.declare_parameter('wait_for_node', '', ParameterDescriptor(
-            description='also wait until this node subscribes to displacements (a killed '
-            'process stays in the subscriber count until its DDS lease ends)', **fixed))
-        self.declare_parameter('start_timeout', 60.0, ParameterDescriptor(
-            description='wall time to wait for subscribers (and the START status) [s]',
-            **fixed))
-        self.declare_parameter('status_timeout', 10.0, ParameterDescriptor(
-            description='lockstep: wall time to wait for a decision [s]', **fixed))
-        self.declare_parameter('exit_when_done', True, ParameterDescriptor(
-            description='exit after the last sample', **fixed))
-        value = self.get_parameter
-        self.mode = str(value('mode').value)
+        config = declare_model(self, BagPlayerConfig,
+                               read_only=tuple(model_defaults(BagPlayerConfig)))
+        self.mode = config.mode
         if self.mode not in ('lockstep', 'timed'):
             msg = f'mode must be lockstep or timed (got {self.mode!r})'
             raise BagPlayerError(msg)
-        path = str(value('bag_path').value)
+        path = config.bag_path
         if not path:
             msg = 'bag_path is required'
             raise BagPlayerError(msg)
-        self.rate = float(value('rate').value)
-        self.clock_every = int(value('clock_every').value)
-        self.expected_subscribers = int(value('expected_subscribers').value)
-        self.wait_for_node = str(value('wait_for_node').value)
-        self.start_timeout = float(value('start_timeout').value)
-        self.status_timeout = float(value('status_timeout').value)
-        self.exit_when_done = bool(value('exit_when_done').value)
+        self.rate = config.rate
+        self.clock_every = config.clock_every
+        self.expected_subscribers = config.expected_subscribers
+        self.wait_for_node = config.wait_for_node
+        self.start_timeout = config.start_timeout
+        self.status_timeout = config.status_timeout
+        self.exit_when_done = config.exit_when_done
         self.samples = load_samples(path)
         self.position = 0  #: index into samples of the next one to publish
         self.next_event: int | None = None  #: lockstep: sample the supervisor waits for
