@@ -15,8 +15,8 @@ import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -97,7 +97,7 @@ def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.
 
 
 def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
-        args: Sequence[str] | None = None, executor: str = 'events',
+        args: Sequence[str] | None = None, executor: str | None = None,
         setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
     """``main()`` of a node, or of several composed in one process: init, build, spin.
 
@@ -106,6 +106,9 @@ def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
     between them stay in the process. Once the nodes are built, the garbage collector
     freezes what exists (a full collection of everything rclpy imports takes 15-25 ms
     here, a stall of the loop); later collections scan only what the loop allocates.
+
+    ``executor`` None: the EventsExecutor, unless a node built says it needs the
+    SingleThreadedExecutor (its ``required_executor`` attribute, from its parameters).
 
     Exit codes: what a node asked for (:func:`request_exit`), 2 if building one raised
     one of ``setup_errors`` (bad parameters, an unusable input), 130 on Ctrl-C.
@@ -120,6 +123,9 @@ def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
         except setup_errors as err:
             print(f'error: {err}', file=sys.stderr, flush=True)
             return 2
+        if executor is None:
+            needs = {getattr(node, 'required_executor', 'events') for node in nodes}
+            executor = 'single' if 'single' in needs else 'events'
         gc.collect()
         gc.freeze()
         return spin_until_finished(make_executor(executor), nodes)

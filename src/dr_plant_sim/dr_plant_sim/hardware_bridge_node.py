@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import socket
-import sys
 import threading
 import time
 from collections import deque
@@ -128,6 +127,8 @@ class HardwareBridge(Node):
         self._queue: deque[SamplePacket] = deque()
         self._guard: Any = None
         mode = config.io_mode
+        #: rclpy's EventsExecutor refuses guard conditions: node_runtime.run reads this.
+        self.required_executor = 'single' if mode == 'guard' else 'events'
         if mode == 'timer':
             self._sock.setblocking(False)
             self.create_timer(config.poll_period, self._drain_socket)
@@ -393,16 +394,6 @@ class HardwareBridge(Node):
         super().destroy_node()
 
 
-def executor_for(argv: Sequence[str]) -> str:
-    """The EventsExecutor, except with ``io_mode:=guard`` on the command line.
-
-    rclpy's EventsExecutor refuses guard conditions, so that mode runs on the
-    SingleThreadedExecutor.
-    """
-    guard = any(item.replace(' ', '').endswith('io_mode:=guard') for item in argv)
-    return 'single' if guard else 'events'
-
-
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``hardware_bridge``."""
-    return run(HardwareBridge, args, executor=executor_for(sys.argv if args is None else args))
+    return run(HardwareBridge, args)

@@ -17,19 +17,17 @@ of the process that declares ``name`` (only ``sample_rate_hz`` is declared by bo
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 
 from dr_controller.controller_node import ControllerNode
 from dr_controller.node_runtime import run
 
-from .hardware_bridge_node import HardwareBridge, executor_for
+from .hardware_bridge_node import HardwareBridge
 
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_plant_sim rig_loop``."""
-    argv = sys.argv if args is None else args
-    return run([ControllerNode, HardwareBridge], args, executor=executor_for(argv))
+    return run([ControllerNode, HardwareBridge], args)
 
 
 if __name__ == '__main__':
