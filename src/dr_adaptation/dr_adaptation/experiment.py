@@ -369,8 +369,13 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
     False) the run is complete when the plant side has finished and the topics are
     quiet, whatever UDP lost on the way (the monitor counts it).
     """
-    from dr_controller.node_runtime import exit_request, make_executor, request_exit, watch_exit
-    from rclpy.clock import Clock, ClockType
+    from dr_controller.node_runtime import (
+        exit_request,
+        make_executor,
+        request_exit,
+        wall_timer,
+        watch_exit,
+    )
 
     executor = make_executor(executor_kind, context)
     for node in nodes:
@@ -411,7 +416,7 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
             request_exit(monitor, 1, f'timed out at sample {monitor.samples_received} of '
                          f'{monitor.n_samples}')
 
-    timer = monitor.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    timer = wall_timer(monitor, 0.02, check)
     try:
         while not finished.done():
             executor.spin_until_future_complete(finished, timeout_sec=1.0)

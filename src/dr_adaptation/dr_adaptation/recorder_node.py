@@ -37,7 +37,12 @@ from typing import Annotated, Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
-from dr_controller.node_runtime import make_executor, request_exit, spin_until_finished
+from dr_controller.node_runtime import (
+    make_executor,
+    request_exit,
+    spin_until_finished,
+    wall_timer,
+)
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import (
     ACTUATION,
@@ -52,8 +57,6 @@ from dr_controller.wire import decode_displacement
 from dr_plant_sim.config import Frozen
 from pydantic import Field
 from rcl_interfaces.msg import ParameterEvent
-from rclpy.clock import Clock
-from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -151,10 +154,9 @@ class RecorderNode(Node):
             if graph != DISPLACEMENTS:
                 self._subscribe(graph)
         self._gate_opened = time.monotonic() + GATE_TIMEOUT_S
-        self._gate = self.create_timer(0.02, self._subscribe_samples_when_matched,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._gate = wall_timer(self, 0.02, self._subscribe_samples_when_matched)
         period = min(0.05, self.flush_period / 4)
-        self.create_timer(period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wall_timer(self, period, self._on_timer)
         self.get_logger().info(
             f'recording {", ".join(self._names.values())} to {self.writer.path} '
             f'({storage}, flush every {self.flush_period:g} s)')

@@ -124,8 +124,8 @@ class Supervisor:
         self._taken = 0  #: steps taken, undone ones included (what max_steps counts)
         self._steps_done = False  #: no step after the one in force (its check pending)
         self._reverts_in_a_row = 0
-        #: (gain, delay, enabled, k_hat, c_hat, step) before the last pair change.
-        self._before: tuple[float, float, bool, float, float, int] | None = None
+        #: (gain, delay, enabled, k_hat, c_hat, step, and the step counters) before the event.
+        self._before: tuple[float, float, bool, float, float, int, int, bool, int] | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
         self._window_for = math.nan
         self._window = 0
@@ -192,8 +192,8 @@ class Supervisor:
             raise ValueError(msg)
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
-        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step)
-        self._before_counts = (self._taken, self._steps_done, self._reverts_in_a_row)
+        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step,
+                        self._taken, self._steps_done, self._reverts_in_a_row)
         # One pass over the new samples: the peak is NaN or inf if any sample is.
         peak = max(float(np.abs(xp[-since_last:]).max()), float(np.abs(xa[-since_last:]).max()))
         if not math.isfinite(peak):
@@ -440,9 +440,8 @@ class Supervisor:
             msg = 'refuse() takes the last decision, and only one that changed the pair'
             raise ValueError(msg)
         (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
-         self.step) = self._before
+         self.step, self._taken, self._steps_done, self._reverts_in_a_row) = self._before
         self._before = None
-        self._taken, self._steps_done, self._reverts_in_a_row = self._before_counts
         if decision.state is State.REVERTED:  # the step stays in force: check it again
             self._undo = self._reverted
             if self._correction_sample is None:

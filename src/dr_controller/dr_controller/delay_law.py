@@ -494,16 +494,13 @@ class DelayedFeedbackController:
         self._max_delay = float(max_delay)
         self._max_force = float(max_force)
         self._buffer = DelayBuffer(math.floor(self._max_delay * self._rate) + 2)
-        self._check_pair(gain, delay)
+        check_pair(gain, delay, self._max_delay)
         self._apply(float(gain), float(delay))
         self._enabled = bool(enabled)
         self._pending: list[_PendingPair] = []
         self._order = 0
         self._last_command: int | None = None
         self._saturations = 0
-
-    def _check_pair(self, gain: float, delay: float) -> None:
-        check_pair(gain, delay, self._max_delay)
 
     def _apply(self, gain: float, delay: float) -> None:
         self._gain = gain
@@ -530,7 +527,7 @@ class DelayedFeedbackController:
             If gain is not finite, delay is outside [0, max_delay] or not finite, or
             from_sample is negative; nothing is changed or queued then.
         """
-        self._check_pair(gain, delay)
+        check_pair(gain, delay, self._max_delay)
         if from_sample is not None and not (
             isinstance(from_sample, numbers.Integral) and from_sample >= 0
         ):

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Annotated, Any, NamedTuple
 
 from builtin_interfaces.msg import Time
-from dr_controller.node_runtime import request_exit, run
+from dr_controller.node_runtime import request_exit, run, wall_timer
 from dr_controller.parameters import ParameterError
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import (
@@ -46,8 +46,6 @@ from dr_controller.topics import (
     STATUS_QOS,
 )
 from pydantic import Field
-from rclpy.clock import Clock
-from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -57,7 +55,6 @@ from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from .config import Frozen
 
 SAMPLE_TYPE = 'dr_interfaces/msg/DisplacementSample'
-EVENT_START = 3  #: AdaptationStatus.EVENT_START
 #: Lockstep: most samples published in one go before the executor runs again.
 BATCH = 2000
 
@@ -182,7 +179,7 @@ class BagPlayerNode(Node):
         if self.mode == 'lockstep':
             self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                      STATUS_QOS)
-        self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wall_timer(self, 0.001, self._pump)
         first, last = self.samples[0], self.samples[-1]
         self.get_logger().info(
             f'playing {len(self.samples)} samples ({first.sample}..{last.sample}) of {path} '
@@ -190,7 +187,7 @@ class BagPlayerNode(Node):
 
     # ------------------------------------------------------------------ lockstep
     def _on_status(self, msg: AdaptationStatus) -> None:
-        if int(msg.event) == EVENT_START:
+        if int(msg.event) == AdaptationStatus.EVENT_START:
             if self._started is None:
                 self.next_event = int(msg.next_event_sample)
             self._pump()

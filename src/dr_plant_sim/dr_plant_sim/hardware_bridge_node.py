@@ -114,7 +114,6 @@ class HardwareBridge(Node):
         self._commands_stopped = True  # nothing received yet: keep-alives from the start
         self._samples_lost = False
         self._done_at: int | None = None
-        self._start_ns = now
 
         self._publisher = self.create_publisher(DisplacementSample, DISPLACEMENTS,
                                                 REALTIME_QOS)

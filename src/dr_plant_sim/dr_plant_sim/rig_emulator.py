@@ -222,10 +222,9 @@ class RigEmulator:
         self._answer_enabled = False
         self._keepalive = False  # the newest packet was a bridge keep-alive
         self._last_valid_ns: int | None = None
-        #: Pauses of the clock (``overrun`` pause) in all, and up to the last valid packet:
-        #: the watchdog counts the target's time, which stands still in a pause.
-        self._paused_total_ns = 0
-        self._paused_at_last_valid_ns = 0
+        #: Pauses of the clock (``overrun`` pause) since the last valid packet: the
+        #: watchdog counts the target's time, which stands still in a pause.
+        self._paused_since_valid_ns = 0
         self._heartbeat: int | None = None
         self._tripped = False
 
@@ -264,7 +263,7 @@ class RigEmulator:
                 continue
             counters.commands_received += 1
             self._last_valid_ns = now
-            self._paused_at_last_valid_ns = self._paused_total_ns
+            self._paused_since_valid_ns = 0
             heartbeat = packet.heartbeat
             if self._heartbeat is not None:
                 gap = (heartbeat - self._heartbeat - 1) % (1 << 32)
@@ -400,14 +399,11 @@ class RigEmulator:
             if pause and lateness > period // 2:
                 t0 += lateness  # the target's time stood still while it was not running
                 self.paused_ns += lateness
-                self._paused_total_ns += lateness
-                if self._last_valid_ns > deadline:
-                    # A packet read during the pause: only the pause after it counts.
-                    self._paused_at_last_valid_ns += self._last_valid_ns - deadline
+                # Of a packet read during the pause, only the pause after it counts.
+                self._paused_since_valid_ns += lateness - max(0, self._last_valid_ns - deadline)
                 counters.paused += 1
             flags = SampleFlag.NONE
-            silent = (now - self._last_valid_ns
-                      - (self._paused_total_ns - self._paused_at_last_valid_ns))
+            silent = now - self._last_valid_ns - self._paused_since_valid_ns
             if silent > watchdog:  # of the target's time
                 if not self._tripped:
                     counters.watchdog_trips += 1

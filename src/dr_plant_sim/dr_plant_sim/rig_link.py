@@ -135,7 +135,6 @@ class SampleTracker:
         self.commands_stale = 0  #: answers to a sample older than the newest one
         self.newest = -1  #: newest sequence accepted
         self.last_answered = -1  #: sequence of the newest command forwarded
-        self.last_flags = SampleFlag.NONE
         self.finished = False  #: the target sent its LAST sample
         self._min_transit: int | None = None
         self._rx_ns = [0] * _RING
@@ -173,7 +172,6 @@ class SampleTracker:
             self.target_missed += 1
         if flags & SampleFlag.LAST:
             self.finished = True
-        self.last_flags = flags
         self._rx_ns[seq % _RING] = now_ns
         self.published += 1
         return packet
