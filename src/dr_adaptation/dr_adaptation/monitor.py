@@ -23,13 +23,14 @@ from dr_controller.topics import (
     STATUS_QOS,
 )
 from dr_controller.wire import decode_actuation, decode_displacement
-from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 from rclpy.node import Node
+
+from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 
 from .messages import status_to_decision
 from .runner import RunRecord
 from .scenario import Scenario
-from .summary import summary_window
+from .summary import summary_window, window_rms
 from .supervisor import Decision
 
 
@@ -110,14 +111,13 @@ class ExperimentMonitor(Node):
     def _report(self) -> None:
         if self._progress is None or self._newest < 0:
             return
-        level = self._x_p[max(0, self._newest + 1 - self._window):self._newest + 1]
         last = self.decisions[-1] if self.decisions else None
         from .experiment import Progress
 
         self._progress(Progress(
             sample=self._newest, n_samples=self.n_samples, sim_time=self._newest / self.rate,
             wall_time=time.monotonic() - (self._first_wall or time.monotonic()),
-            rms_x_p=float(np.sqrt(np.mean(level * level))) if level.size else math.nan,
+            rms_x_p=window_rms(self._x_p, self._newest, self._window),
             step=last.step if last else 0, state=last.state.name.lower() if last else '-'))
 
     # ---------------------------------------------------------------- results

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
 
 import annotated_types
@@ -89,7 +89,7 @@ def model_defaults(model: type[BaseModel]) -> dict[str, Any]:
 
 
 def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] = (),
-                  prefix: str = '', descriptions: Mapping[str, str] | None = None) -> ModelT:
+                  prefix: str = '') -> ModelT:
     """Declare every field of ``model`` on ``node`` and return the validated values.
 
     Values come from the node's overrides (``--params-file``, ``-p``), else the model's
@@ -105,8 +105,7 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
     for name, info in _leaves(model):
         default = defaults[name]
         kind = _TYPES[type(default)]
-        descriptor = _descriptor(name, info, kind, name in frozen,
-                                 (descriptions or {}).get(name, info.description or ''))
+        descriptor = _descriptor(name, info, kind, name in frozen, info.description or '')
         try:
             if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
                 descriptor.dynamic_typing = True  # an empty YAML list arrives unset

@@ -68,7 +68,6 @@ from .protocol import (
     encode_command,
 )
 from .rig_link import (
-    PARAMETER_DESCRIPTIONS,
     READ_ONLY,
     HardwareBridgeConfig,
     SampleTracker,
@@ -83,8 +82,7 @@ class HardwareBridge(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('hardware_bridge', **kwargs)
-        self.config = declare_model(self, HardwareBridgeConfig, read_only=READ_ONLY,
-                                    descriptions=PARAMETER_DESCRIPTIONS)
+        self.config = declare_model(self, HardwareBridgeConfig, read_only=READ_ONLY)
         self.add_on_set_parameters_callback(self._on_set)
         config = self.config
         self.tracker = SampleTracker(round(1.0e9 * config.sample_period))

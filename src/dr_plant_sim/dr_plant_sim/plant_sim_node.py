@@ -34,10 +34,11 @@ from dr_controller.topics import (
     stamp_of_sample,
 )
 from dr_controller.wire import decode_actuation, encode_displacement
-from dr_interfaces.msg import ActuationCommand, DisplacementSample
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+
+from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
 from .config import PlantSimConfig
 from .sampled import Measurement, SampledPlant

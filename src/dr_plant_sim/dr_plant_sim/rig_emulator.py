@@ -48,7 +48,6 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import math
 import os
 import select
 import signal
@@ -74,6 +73,7 @@ from .protocol import (
     decode_command,
     encode_sample,
 )
+from .rig_link import quantile
 from .sampled import SampledPlant
 
 LOOPBACK = '127.0.0.1'
@@ -162,12 +162,9 @@ def _quantiles(values: array[int], scale: float) -> dict[str, float]:
         return {'count': 0}
     ordered = sorted(values)
     n = len(ordered)
-
-    def pick(q: float) -> float:
-        return ordered[min(n - 1, math.ceil(q * n) - 1)] * scale
-
-    return {'count': n, 'mean': sum(ordered) / n * scale, 'p50': pick(0.50),
-            'p99': pick(0.99), 'p999': pick(0.999), 'max': ordered[-1] * scale}
+    return {'count': n, 'mean': sum(ordered) / n * scale,
+            'p50': quantile(ordered, 0.50) * scale, 'p99': quantile(ordered, 0.99) * scale,
+            'p999': quantile(ordered, 0.999) * scale, 'max': ordered[-1] * scale}
 
 
 class RigEmulator:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ipaddress
 import math
+from collections.abc import Sequence
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -29,35 +30,54 @@ class HardwareBridgeConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra='forbid')
 
     #: IPv4 address of the target (commands go there).
-    target_address: str = '127.0.0.1'
+    target_address: str = Field(
+        '127.0.0.1', description='IPv4 address of the target; command packets go there')
     #: UDP port of the target's command socket; 0: answer to where the samples come from.
-    target_port: Port = 47001
+    target_port: Port = Field(
+        47001,
+        description='UDP port of the target for command packets; 0 = reply to '
+                    'the sender of the samples')
     #: IPv4 address the bridge receives samples on.
-    listen_address: str = '127.0.0.1'
+    listen_address: str = Field(
+        '127.0.0.1', description='IPv4 address the sample packets are received on')
     #: UDP port the bridge receives samples on (0: any free port, see the log).
-    listen_port: Port = 47000
+    listen_port: Port = Field(
+        47000, description='UDP port the sample packets are received on; 0 = any free port')
     #: No ActuationCommand for this long [s]: keep-alives with u = 0, enable clear.
-    command_timeout: Seconds = 0.05
+    command_timeout: Seconds = Field(
+        0.05,
+        description='[s] without an ActuationCommand: send u = 0 keep-alives '
+                    'with enable clear')
     #: Keep-alive period while commands are missing [s].
-    keepalive_period: Seconds = 0.02
+    keepalive_period: Seconds = Field(
+        0.02, description='[s] between keep-alives while commands are missing')
     #: No SamplePacket for this long [s]: the link is reported lost (diagnostics ERROR).
-    sample_timeout: Seconds = 0.5
+    sample_timeout: Seconds = Field(
+        0.5, description='[s] without a sample packet: report the link lost')
     #: f_s [Hz]: a sample more than one period later than the fastest transit is late.
-    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = Field(
+        1000.0, description='[Hz] sample rate of the target (late-sample threshold = 1/rate)')
     #: How the socket is read: a reader thread that publishes (thread), a reader thread
     #: that wakes the executor through a guard condition (guard), or an executor timer
     #: draining the non-blocking socket every poll_period (timer).
-    io_mode: Literal['thread', 'guard', 'timer'] = 'thread'
+    io_mode: Literal['thread', 'guard', 'timer'] = Field(
+        'thread', description='thread | guard | timer: how the socket is read (see README)')
     #: Timer period of io_mode timer [s].
-    poll_period: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.0002
+    poll_period: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.0002, description='[s] timer period of io_mode timer')
     #: Period of the diagnostics on ``diagnostics`` [s].
-    diagnostics_period: Seconds = 1.0
+    diagnostics_period: Seconds = Field(
+        1.0, description='[s] between DiagnosticArray messages on diagnostics')
     #: Send nothing to the target (no keep-alive, so a target waiting for the bridge
     #: does not start) until ``displacements`` has this many matched subscriptions and
     #: ``actuation`` a matched publisher; 0: do not wait.
-    expected_subscribers: Annotated[int, Field(ge=0, le=100)] = 0
+    expected_subscribers: Annotated[int, Field(ge=0, le=100)] = Field(
+        0,
+        description='send nothing to the target until displacements has this '
+                    'many subscribers and actuation a publisher (0 = do not wait)')
     #: Exit (code 0) once the target's last sample (flag LAST) has been answered.
-    exit_when_done: bool = False
+    exit_when_done: bool = Field(
+        False, description='exit once the last sample of the target is answered')
 
     @field_validator('target_address', 'listen_address')
     @classmethod
@@ -75,28 +95,14 @@ class HardwareBridgeConfig(BaseModel):
         return 1.0 / self.sample_rate_hz
 
 
-#: Units and one-line descriptions of the parameters, for the node's descriptors.
-PARAMETER_DESCRIPTIONS = {
-    'target_address': 'IPv4 address of the target; command packets go there',
-    'target_port': 'UDP port of the target for command packets; 0 = reply to the sender '
-                   'of the samples',
-    'listen_address': 'IPv4 address the sample packets are received on',
-    'listen_port': 'UDP port the sample packets are received on; 0 = any free port',
-    'command_timeout': '[s] without an ActuationCommand: send u = 0 keep-alives with '
-                       'enable clear',
-    'keepalive_period': '[s] between keep-alives while commands are missing',
-    'sample_timeout': '[s] without a sample packet: report the link lost',
-    'sample_rate_hz': '[Hz] sample rate of the target (late-sample threshold = 1/rate)',
-    'io_mode': 'thread | guard | timer: how the socket is read (see README)',
-    'poll_period': '[s] timer period of io_mode timer',
-    'diagnostics_period': '[s] between DiagnosticArray messages on diagnostics',
-    'expected_subscribers': 'send nothing to the target until displacements has this many '
-                            'subscribers and actuation a publisher (0 = do not wait)',
-    'exit_when_done': 'exit once the last sample of the target is answered',
-}
 #: Parameters that cannot change while the node runs (sockets and threads use them).
 READ_ONLY = ('target_address', 'listen_address', 'listen_port', 'io_mode', 'poll_period',
              'diagnostics_period', 'expected_subscribers')
+
+
+def quantile(ordered: Sequence[int], q: float) -> int:
+    """The q-quantile of sorted values: the smallest with at least q of them at or below."""
+    return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
 
 
 def quantiles_us(values_ns: list[int]) -> tuple[float, float, float]:
@@ -104,9 +110,7 @@ def quantiles_us(values_ns: list[int]) -> tuple[float, float, float]:
     if not values_ns:
         return math.nan, math.nan, math.nan
     ordered = sorted(values_ns)
-    n = len(ordered)
-    return (ordered[(n - 1) // 2] * 1e-3, ordered[min(n - 1, math.ceil(0.99 * n) - 1)] * 1e-3,
-            ordered[-1] * 1e-3)
+    return quantile(ordered, 0.5) * 1e-3, quantile(ordered, 0.99) * 1e-3, ordered[-1] * 1e-3
 
 
 class SampleTracker:

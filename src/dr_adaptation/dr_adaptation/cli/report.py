@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bag import BagError, BagRun, contiguous_samples, read_run
+from ..bag import SCENARIO_FILE, BagError, BagRun, contiguous_samples, read_run
 from .common import fail, output_dir, write_json
 
 
@@ -154,11 +154,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     labels = args.labels or [Path(b).name for b in args.bags]
     if len(labels) != len(args.bags):
         fail(f'--labels needs one name per bag ({len(args.bags)})')
-    runs: list[BagRun] = []
+    runs: list[tuple[BagRun, int]] = []
     for bag in args.bags:
         try:
             run = read_run(bag, scenario_path=args.scenario if not (
-                Path(bag) / 'scenario.yaml').is_file() else None)
+                Path(bag) / SCENARIO_FILE).is_file() else None)
             count = contiguous_samples(run)
         except BagError as err:
             fail(str(err))
@@ -166,12 +166,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             fail(f'{run.path}: no scenario.yaml in the bag directory; pass --scenario FILE')
         if count == 0:
             fail(f'{run.path}: the samples do not start at sample 0')
-        runs.append(run)
+        runs.append((run, count))
     out = output_dir(args.out)
     summaries, tables, plot_runs, pairs = [], [], [], []
-    for label, run in zip(labels, runs, strict=True):
+    for label, (run, count) in zip(labels, runs, strict=True):
         assert run.scenario is not None
-        count = contiguous_samples(run)
         x_p, x_a = run.x_p[:count], run.x_a[:count]
         decisions = [d for d in run.decisions if d.sample < count]
         summary = experiment_summary(run.scenario.plant, run.scenario.supervisor, x_p,
