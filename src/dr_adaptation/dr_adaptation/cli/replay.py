@@ -17,7 +17,6 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..bag import BagError, contiguous_samples, read_run
-from ..messages import EVENT_START
 from ..replay import DIVERGENCE_NOTE, ReplayResult, compare, decision_dict, replay_decisions
 from ..supervisor import Decision, EventKind
 from .common import fail, output_dir, write_json
@@ -93,11 +92,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if usable == 0:
         fail(f'{run.path}: the samples do not start at sample 0; nothing to replay')
     replayed = replay_decisions(scenario.supervisor, run.x_p[:usable], run.x_a[:usable])
-    starts = [i for i, s in enumerate(run.statuses) if int(s.event) == EVENT_START]
+    starts = [i for i, s in enumerate(run.statuses) if int(s.event) == 3]
     recorded = run.decisions
     if len(starts) > 1:
         cut = starts[1]
-        later = sum(1 for s in run.statuses[cut:] if int(s.event) != EVENT_START)
+        later = sum(1 for s in run.statuses[cut:] if int(s.event) != 3)
         notes.append(f'the supervisor restarted {len(starts) - 1} time(s); only the '
                      f'{len(recorded) - later} decisions before the first restart are compared')
         recorded = recorded[:len(recorded) - later]
