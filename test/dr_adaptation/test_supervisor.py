@@ -107,7 +107,9 @@ def test_validity_check_31_holds_when_x_p_dominates():
 
 
 def test_steady_state_check_30_waits_one_period_at_a_time():
-    sup = Supervisor(config())
+    # The growing response below is a divergence to the free-response test (which
+    # test_free_response_* check); here only (30) is under test.
+    sup = Supervisor(config(safety={'divergence_test': 'rms_trend'}))
     drive(sup, 14_000)
     # A response that grows by 20 % a cycle is not steady.
     growing = []
@@ -132,7 +134,8 @@ def test_no_excitation_makes_the_step_inoperable_and_holds():
 
 
 def test_growth_over_consecutive_windows_stops_the_dr():
-    sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4}))
+    sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4,
+                                    'divergence_test': 'rms_trend'}))
     decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (
         1e-4 * 1.5 ** ((s - 5000) / 375) if s > 5000 else 1e-4))
     stop = decisions[-1]
@@ -359,9 +362,11 @@ def test_a_dead_absorber_sensor_and_an_undamped_nominal_do_not_crash():
     x_p, _ = window(sup, k, 1e-4, 1.0)
     held = sup.on_event(k, x_p, np.zeros_like(x_p))
     assert held.state is State.HOLDING and 'inf' in held.reason
-    # c^ = 0 (no damping in the nominal model) with a convergence threshold set.
+    # c^ = 0 (no damping in the nominal model) with a convergence threshold set; the
+    # nominal model of an undamped absorber calls the DR unstable, so no model check.
     undamped = Supervisor(config(nominal={'absorber_damping': 0.0, 'ground_damping': 0.0},
-                                 thresholds={'converged_step': 1e-9}))
+                                 thresholds={'converged_step': 1e-9},
+                                 safety={'model_check': False}))
     steps = [d for d in drive(undamped, 16_000, coupling=(800.0, 1.5))
              if d.kind is EventKind.CORRECTION]
     assert steps and math.isfinite(steps[0].k_hat)

@@ -27,6 +27,16 @@ class SteadyStateMeasure(str, Enum):
     HARMONIC = 'harmonic'  #: the phasors at f^ only; noise adds ~sqrt(2 pi / L) sigma / A
 
 
+class DivergenceTest(str, Enum):
+    """How the safety routine tells a divergence from a transient."""
+
+    #: The free response (x_p less the forced part at f^), block by block; see
+    #: :mod:`dr_adaptation.free_response`.
+    FREE_RESPONSE = 'free_response'
+    #: The earlier rule: RMS(x_p) growing window after window by ``growth_factor``.
+    RMS_TREND = 'rms_trend'
+
+
 class NominalConfig(Frozen):
     """The nominal (hat) values the controller is tuned with (physics reference Sec. 3).
 
@@ -105,10 +115,27 @@ class SafetyConfig(Frozen):
 
     #: |x_p| or |x_a| above this [m] stops the DR (0 = no bound).
     max_displacement: NonNegative = 0.05
-    #: RMS(x_p) over consecutive windows growing at every window by this total factor...
+    #: free_response: the free part of x_p judged block by block (the default);
+    #: rms_trend: RMS(x_p) growing window after window (the earlier rule).
+    divergence_test: DivergenceTest = DivergenceTest.FREE_RESPONSE
+    #: free_response: the free part growing by this fitted factor over a span of blocks
+    #: is a divergence; rms_trend: the total growth over growth_windows windows.
     growth_factor: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 3.0
-    #: ...over this many consecutive windows stops the DR.
+    #: rms_trend: growth at every one of this many consecutive windows stops the DR.
     growth_windows: Annotated[int, Field(ge=2, le=1000)] = 4
+    #: free_response: the shortest span [nominal periods] a growth rate is fitted over.
+    growth_periods: Annotated[int, Field(ge=3, le=500)] = 10
+    #: free_response: the free part is judged only above this fraction of the reference
+    #: peak (the larger of the passive peak and the peak before the pair change).
+    free_response_floor: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = 0.05
+    #: free_response: |x_p| growing so that it would pass this multiple of the reference
+    #: peak by the next decision is a divergence.
+    max_amplification: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 2.0
+    #: Do not switch the nominal DR on when the rightmost root of (5) on the nominal model
+    #: (the hold's T/2 included) has a real part above -model_margin.
+    model_check: bool = True
+    #: [1/s] the decay rate the nominal model must predict for a pair to be used.
+    model_margin: NonNegative = 0.0
     #: Undo a step when the steady RMS(x_p) after it is above this factor times the RMS
     #: it was computed from (a step must shrink the residual, (19)); 0 = never.
     revert_growth: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 1.2

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .config import SteadyStateMeasure, Strategy, SupervisorConfig
+from .config import DivergenceTest, SteadyStateMeasure, Strategy, SupervisorConfig
 from .correction import (
     cycle_mismatch,
     harmonic_cycle_mismatch,
@@ -33,6 +33,7 @@ from .correction import (
     rms,
     single_step,
 )
+from .free_response import FreeResponseAssessment, FreeResponseMonitor
 
 
 class State(IntEnum):
@@ -129,6 +130,11 @@ class Supervisor:
         self._detection_samples = max(8, round(config.detection.window * fs))
         self._window_for = math.nan
         self._window = 0
+        #: The free response since the last pair change (divergence_test free_response).
+        self._free: FreeResponseMonitor | None = None
+        self._free_assessment: FreeResponseAssessment | None = None
+        #: Warnings about the configuration found while running (the node logs them).
+        self.warnings: list[str] = []
         self._history_length = self._needed_history()
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
@@ -158,8 +164,10 @@ class Supervisor:
     def _needed_history(self) -> int:
         needed = self._detection_samples
         if not math.isnan(self.frequency_hz):
-            needed = max(needed, self._window_samples(),
-                         2 * math.ceil(self._period_samples()) + 2)
+            # A window, and the blocks of the free response that end in it (up to two
+            # periods before it, see FreeResponseMonitor.history_needed).
+            needed = max(needed, self._window_samples() + 2 * math.ceil(self._period_samples())
+                         + 2)
         return needed
 
     # ----------------------------------------------------------------- events
@@ -204,6 +212,13 @@ class Supervisor:
         if bound > 0 and peak > bound:
             return self._safety_stop(
                 sample, f'displacement {peak:.3g} m above the bound {bound:.3g} m')
+        self._free_assessment = None
+        if self._free is not None and self.gain != 0 and self.enabled:
+            self._free.update(sample, xp)
+            assessment = self._free.assess(self._monitor_spacing() / self.sample_rate_hz)
+            self._free_assessment = assessment
+            if assessment.diverging:
+                return self._diverging(sample, assessment.reason, xp, xa)
         if sample == self._dr_on_sample:
             return self._switch_on(sample, xp, xa)
         if sample == self._correction_sample:
@@ -220,9 +235,10 @@ class Supervisor:
         else:
             rms_p, rms_a = self._windows(xp, xa)
         reason = 'monitoring'
-        if self.gain != 0 and self.enabled:
+        safety = self.config.safety
+        if (safety.divergence_test is DivergenceTest.RMS_TREND and self.gain != 0
+                and self.enabled):
             self._growth.append(rms_p)
-            safety = self.config.safety
             recent = list(self._growth)
             growing = len(recent) == safety.growth_windows and all(
                 b > a for a, b in zip(recent, recent[1:], strict=False))
@@ -243,14 +259,30 @@ class Supervisor:
                 return self._finish(sample, EventKind.DR_ON, State.INOPERABLE,
                                     f'cannot switch the DR on: {detected}',
                                     rms_p=rms(xp), rms_a=rms(xa))
-        self.gain, self.delay = self._tuned()
+        gain, delay = self._tuned()
+        predicted = self._predicted_decay(gain, delay)
+        if predicted is not None:
+            return self._safety_stop(sample, f'the nominal DR is not switched on: {predicted}')
+        self.gain, self.delay = gain, delay
         self._growth.clear()
+        self._warn_interval()
+        if self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE:
+            self._free = FreeResponseMonitor(
+                self.sample_rate_hz, self.frequency_hz,
+                growth_factor=self.config.safety.growth_factor,
+                min_periods=self.config.safety.growth_periods,
+                floor=self.config.safety.free_response_floor,
+                max_amplification=self.config.safety.max_amplification)
+            self._free.set_passive_peak(float(np.abs(xp[-self._window_samples():]).max()))
+            self._free.start_segment(sample + 1)
         strategy = self.config.correction.strategy
         if strategy is Strategy.OFF:
             state, reason = State.OFF, 'nominal DR on (strategy off: no corrections)'
         else:
             state, reason = State.WAITING_STEADY_STATE, 'nominal DR on'
             self._correction_sample = max(self._correction_start, sample + 1)
+        if self.warnings:
+            reason += f'; warning: {self.warnings[-1]}'
         rms_p, rms_a = self._windows(xp, xa)
         return self._finish(sample, EventKind.DR_ON, state, reason, rms_p=rms_p,
                             rms_a=rms_a, changed=True)
@@ -350,6 +382,7 @@ class Supervisor:
             self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
             self.step -= 1
             self._growth.clear()
+            self._restart_free_response(sample)
             self._reverted = undo
             self._reverts_in_a_row += 1
             reason = (f'step {self.step + 1} undone: RMS(x_p) {rms_p:.3g} m after it, '
@@ -377,6 +410,15 @@ class Supervisor:
                 sample, kind, State.HOLDING,
                 f'RMS(x_p)/RMS(x_a) = {rms_p / rms_a if rms_a else math.inf:.3g} above '
                 f'{thresholds.upper:.3g} (31)',
+                rms_p=rms_p, rms_a=rms_a)
+        assessment = self._free_assessment
+        if assessment is not None and assessment.growing:
+            # The window holds a growing free response: G^ (22) would measure a
+            # transient, not the steady state. Look again one period later.
+            self._correction_sample = sample + max(1, round(self._period_samples()))
+            return self._finish(
+                sample, kind, State.WAITING_STEADY_STATE,
+                f'free response still growing ({assessment.growth_rate:.3g} 1/s)',
                 rms_p=rms_p, rms_a=rms_a)
         window = self._window_samples()
         g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
@@ -418,6 +460,7 @@ class Supervisor:
         self.step += 1
         self._taken += 1
         self._growth.clear()
+        self._restart_free_response(sample)
         max_steps = config.correction.max_steps
         reason = f'step {self.step}: dk = {result.dk:.4g} N/m, dc = {result.dc:.4g} N s/m'
         if config.correction.strategy is Strategy.SINGLE_STEP or (
@@ -427,6 +470,79 @@ class Supervisor:
         self._correction_sample = sample + self._interval_samples()
         return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
                             g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
+
+    def _restart_free_response(self, sample: int) -> None:
+        """Start the free response of the pair that applies from ``sample + 1``."""
+        if self._free is not None:
+            self._free.start_segment(sample + 1)
+
+    def _predicted_decay(self, gain: float, delay: float) -> str | None:
+        """Why the nominal model rejects the nominal pair, or None if it accepts it.
+
+        The rightmost root of (5) on the nominal plant for the pair as the sampled loop
+        applies it (the zero-order hold adds T/2 to the delay) must have a real part
+        below -``safety.model_margin``. Only the switch-on is checked: a corrected pair
+        compensates the errors of the nominal model, so that model cannot judge it (its
+        free response is watched instead).
+        """
+        safety = self.config.safety
+        if not safety.model_check:
+            return None
+        from .spectrum import SpectrumError, coupled_spectrum
+
+        nominal = self.config.nominal
+        try:
+            spectrum = coupled_spectrum(nominal.primary, nominal.absorber, gain,
+                                        delay + 0.5 / self.sample_rate_hz, count=1)
+        except SpectrumError:
+            return None  # no prediction: the measured free response decides
+        sigma = spectrum.spectral_abscissa
+        if sigma < -safety.model_margin:
+            return None
+        return (f'the nominal model predicts a rightmost root of (5) at {sigma:.3g} 1/s for '
+                f'g = {gain:.4g} N/m, tau = {delay * 1e3:.4g} ms (needed below '
+                f'{0.0 - safety.model_margin:.3g} 1/s)')
+
+    def _warn_interval(self) -> None:
+        """Warn when the configured T_c is shorter than (29) for the nominal pair."""
+        interval = self.config.correction.interval
+        if interval == 0 or self.config.correction.strategy is Strategy.OFF:
+            return
+        from .spectrum import SpectrumError, correction_interval, coupled_spectrum, settling_time
+
+        nominal = self.config.nominal
+        try:
+            sigma = coupled_spectrum(nominal.primary, nominal.absorber, self.gain,
+                                     self.delay + 0.5 / self.sample_rate_hz,
+                                     count=1).spectral_abscissa
+        except SpectrumError:
+            return
+        needed = correction_interval(settling_time(sigma, self.config.thresholds.settle_fraction),
+                                     self.config.correction.cycles_per_window, self.frequency_hz)
+        if interval < needed:
+            self.warnings.append(
+                f'correction.interval {interval:g} s is shorter than T_c (29) = {needed:.3g} s '
+                f'of the nominal pair on the nominal model (rightmost root {sigma:.3g} 1/s): '
+                'steps may be computed from transients')
+
+    def _diverging(self, sample: int, why: str, xp: np.ndarray, xa: np.ndarray) -> Decision:
+        """Undo the step in force, or stop the DR: the free response diverges."""
+        undo = self._undo
+        if undo is None:
+            return self._safety_stop(sample, why)
+        # The pair before the step held without diverging: go back to it, take no more.
+        self._undo = None
+        self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+        self.step -= 1
+        self._growth.clear()
+        self._restart_free_response(sample)
+        self._reverted = undo
+        self._steps_done = True
+        self._correction_sample = None
+        rms_p, rms_a = self._windows(xp, xa)
+        return self._finish(sample, EventKind.MONITOR, State.REVERTED,
+                            f'step {self.step + 1} undone: {why}; no more steps',
+                            rms_p=rms_p, rms_a=rms_a, changed=True)
 
     def refuse(self, decision: Decision, why: str) -> Decision:
         """The driver could not apply ``decision``'s pair: hold the previous one.

@@ -1,0 +1,245 @@
+"""The free response of the loop after a pair change, separated from the forced one.
+
+After any change of the pair, x_p is the forced steady state at the excitation
+frequency plus the free response of the coupled system, a sum of terms c_i e^{s_i t}
+over the roots s_i of (5) with the pair the actuator realises. The free part decays at
+least as fast as e^{sigma t} when the realised pair is stable (sigma < 0, the spectral
+abscissa) and grows as e^{sigma t} when it is not, whatever the raw RMS does meanwhile
+(a decaying free mode beating with the forced response makes the RMS dip and recover).
+
+:class:`FreeResponseMonitor` splits x_p into blocks of one nominal period 1/f^ and fits
+each block by least squares with an offset, the harmonic at f^ and the harmonic at f^
+times the time from the block's centre::
+
+    x(t) ~ a + (b_1 + b_2 t) cos(w^ t) + (b_3 + b_4 t) sin(w^ t)         (|t| <= T/2)
+
+The last two terms absorb a small error of f^ (to first order in (w - w^) T) and a slow
+change of the forced amplitude, so what is left, the block's residual RMS e, is the
+free response away from the excitation frequency (plus noise and a residual of second
+order in the frequency error). A free part that grows exponentially is one whose ln e
+rises linearly in time: :meth:`FreeResponseMonitor.assess` fits ln e against time over
+trailing spans of blocks and calls it growing when the slope is positive by more than
+three standard errors and the fitted growth over the span reaches a factor. Only a free
+part that matters is judged: e above ``floor`` times the reference peak (a free part of
+1e-5 of the response beating at the level of round-off is no divergence).
+
+A free mode close to the excitation frequency is absorbed by the fit; when it grows,
+the whole response grows with it, so the block peaks are watched as well: a block peak
+above the reference that grows significantly over the last few blocks, at a rate that
+would carry it above ``max_amplification`` times the reference by the next decision,
+is a divergence too.
+
+The reference is the larger of the passive peak (before the DR was switched on) and the
+peak of the segment before the pair change, as in the study's criterion.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+#: A slope counts as positive when it is this many standard errors above zero.
+SIGNIFICANCE = 3.0
+#: Blocks of the amplitude test (the newest ones).
+AMPLITUDE_BLOCKS = 3
+#: At most this many blocks are kept per segment (the longest fitted span).
+MAX_BLOCKS = 512
+
+
+class FreeResponseAssessment(NamedTuple):
+    """What the monitor concluded at one decision."""
+
+    level: float  #: e of the newest block: residual RMS after the forced fit [m]
+    growth_rate: float  #: fitted d(ln e)/dt over the shortest span [1/s], NaN if too few
+    growing: bool  #: the free part grows significantly (a correction must wait)
+    diverging: bool  #: growing by the factor, or the peak heading above the bound
+    reason: str  #: why ``diverging`` (empty if not)
+
+
+def block_basis(length: int, sample_rate_hz: float, frequency_hz: float) -> FloatArray:
+    """Return the regressors of one block of ``length`` samples, shape (length, 5).
+
+    Columns: 1, cos(w^ t), sin(w^ t), t cos(w^ t), t sin(w^ t), with t [s] measured from
+    the block's centre.
+    """
+    omega = 2.0 * math.pi * frequency_hz
+    t = (np.arange(length) - 0.5 * (length - 1)) / sample_rate_hz
+    cos, sin = np.cos(omega * t), np.sin(omega * t)
+    return np.column_stack([np.ones(length), cos, sin, t * cos, t * sin])
+
+
+def orthonormal_basis(basis: FloatArray) -> FloatArray:
+    """Orthonormal columns spanning the regressors ``basis`` (L, p)."""
+    q, _ = np.linalg.qr(basis)
+    return np.asarray(q, dtype=float)
+
+
+def block_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
+    """Residual RMS of each row of ``blocks`` (shape (B, L)) after the least-squares fit.
+
+    Parameters
+    ----------
+    blocks : ndarray
+        B blocks of L consecutive samples [m].
+    orthonormal : ndarray
+        (L, p) orthonormal columns spanning the regressors (:func:`orthonormal_basis`
+        of :func:`block_basis`).
+    """
+    # x less its projection (not |x|^2 - |Q^T x|^2, which loses sqrt(eps) of x)
+    residual = blocks - (blocks @ orthonormal) @ orthonormal.T
+    return np.sqrt(np.einsum('ij,ij->i', residual, residual) / blocks.shape[1])
+
+
+def log_slope(t: FloatArray, y: FloatArray) -> tuple[float, float]:
+    """Least-squares slope of y against t and its standard error (inf for 2 points)."""
+    n = t.size
+    tc = t - t.mean()
+    sxx = float(tc @ tc)
+    slope = float(tc @ (y - y.mean())) / sxx
+    if n <= 2:
+        return slope, math.inf
+    residual = y - y.mean() - slope * tc
+    return slope, math.sqrt(float(residual @ residual) / (n - 2) / sxx)
+
+
+class FreeResponseMonitor:
+    """Blocks of one period since the last pair change, and the divergence test on them.
+
+    Parameters
+    ----------
+    sample_rate_hz, frequency_hz : float
+        f_s and f^ [Hz]; one block is round(f_s / f^) samples.
+    growth_factor : float
+        The fitted growth of the free part over a span that makes it a divergence.
+    min_periods : int
+        The shortest span of blocks the growth is fitted over.
+    floor : float
+        The free part is judged only above ``floor`` times the reference peak.
+    max_amplification : float
+        The block peak must not be heading above this times the reference peak.
+    """
+
+    def __init__(self, sample_rate_hz: float, frequency_hz: float, *, growth_factor: float,
+                 min_periods: int, floor: float, max_amplification: float) -> None:
+        self.sample_rate_hz = sample_rate_hz
+        self.block = max(4, round(sample_rate_hz / frequency_hz))
+        self._basis = orthonormal_basis(block_basis(self.block, sample_rate_hz, frequency_hz))
+        self.growth_factor = growth_factor
+        self.min_periods = min_periods
+        self.floor = floor
+        self.max_amplification = max_amplification
+        self.reference = 0.0  #: the larger of the passive peak and the previous segment's
+        self._passive_peak = 0.0
+        self._segment_peak = 0.0
+        self._next_block: int | None = None  #: first sample of the next block to fit
+        self._times: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self._log_level: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self._log_peak: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self._level = math.nan
+
+    @property
+    def history_needed(self) -> int:
+        """Samples an update may reach back beyond the gap since the last one."""
+        return 2 * self.block
+
+    def set_passive_peak(self, peak: float) -> None:
+        """Set the peak |x_p| of the passive structure [m], a floor for every reference."""
+        self._passive_peak = peak
+
+    def start_segment(self, first_sample: int) -> None:
+        """Start a segment: a new pair applies from ``first_sample`` (its block is skipped).
+
+        The reference becomes the larger of the passive peak and the peak of the segment
+        that ends here.
+        """
+        self.reference = max(self._passive_peak, self._segment_peak)
+        self._segment_peak = 0.0
+        self._next_block = first_sample + self.block
+        self._times.clear()
+        self._log_level.clear()
+        self._log_peak.clear()
+        self._level = math.nan
+
+    @property
+    def segment_peak(self) -> float:
+        """The peak |x_p| of the blocks fitted since the last pair change [m]."""
+        return self._segment_peak
+
+    def update(self, sample: int, x_p: FloatArray) -> None:
+        """Fit the whole blocks that ended by ``sample``; ``x_p`` ends at ``sample``."""
+        if self._next_block is None:
+            return
+        start = self._next_block
+        count = (sample + 1 - start) // self.block
+        if count <= 0:
+            return
+        offset = x_p.size - (sample + 1 - start)
+        if offset < 0:  # older than the history: skip what was not seen
+            skipped = -offset // self.block + (1 if -offset % self.block else 0)
+            start += skipped * self.block
+            count -= skipped
+            offset += skipped * self.block
+            if count <= 0:
+                self._next_block = start
+                return
+        blocks = x_p[offset:offset + count * self.block].reshape(count, self.block)
+        levels = block_residuals(blocks, self._basis)
+        peaks = np.abs(blocks).max(axis=1)
+        tiny = 1e-300
+        for j in range(count):
+            end = start + (j + 1) * self.block - 1
+            self._times.append(end / self.sample_rate_hz)
+            self._log_level.append(math.log(max(float(levels[j]), tiny)))
+            self._log_peak.append(math.log(max(float(peaks[j]), tiny)))
+        self._level = float(levels[-1])
+        self._segment_peak = max(self._segment_peak, float(peaks.max()))
+        self._next_block = start + count * self.block
+
+    def assess(self, seconds_to_next: float) -> FreeResponseAssessment:
+        """Judge the blocks so far; ``seconds_to_next`` is the time to the next decision."""
+        n = len(self._times)
+        reference = self.reference
+        if n < 2 or not reference > 0:
+            return FreeResponseAssessment(self._level, math.nan, False, False, '')
+        t = np.fromiter(self._times, float, n)
+        level = np.fromiter(self._log_level, float, n)
+        rate = math.nan
+        growing = False
+        if self._level > self.floor * reference and n >= self.min_periods:
+            span = self.min_periods
+            while True:
+                m = min(span, n)
+                slope, error = log_slope(t[-m:], level[-m:])
+                significant = slope > 0 and slope > SIGNIFICANCE * error
+                if m == self.min_periods:
+                    rate, growing = slope, significant
+                grown = math.exp(slope * (t[-1] - t[-m])) if significant else 1.0
+                if grown >= self.growth_factor:
+                    return FreeResponseAssessment(
+                        self._level, rate, True, True,
+                        f'free response grew {grown:.3g}x in {t[-1] - t[-m]:.3g} s '
+                        f'({slope:.3g} 1/s; {self._level / reference:.3g} of the reference '
+                        'peak)')
+                if m == n:
+                    break
+                span *= 2
+        if n >= AMPLITUDE_BLOCKS:
+            peaks = np.fromiter(self._log_peak, float, n)[-AMPLITUDE_BLOCKS:]
+            peak = math.exp(peaks[-1])
+            if peak > reference:  # already above the level before the change
+                slope, error = log_slope(t[-AMPLITUDE_BLOCKS:], peaks)
+                heading = peak * math.exp(
+                    slope * (seconds_to_next + self.block / self.sample_rate_hz))
+                bound = self.max_amplification * reference
+                if slope > SIGNIFICANCE * error and slope > 0 and heading > bound:
+                    return FreeResponseAssessment(
+                        self._level, rate, True, True,
+                        f'|x_p| {peak:.3g} m, above the reference peak {reference:.3g} m, '
+                        f'growing at {slope:.3g} 1/s towards {heading:.3g} m by the next '
+                        f'decision (> {self.max_amplification:g}x the reference)')
+        return FreeResponseAssessment(self._level, rate, growing, False, '')
