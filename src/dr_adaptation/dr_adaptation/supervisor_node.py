@@ -161,7 +161,10 @@ class SupervisorNode(Node):
     def _decide(self, sample: int) -> None:
         count = min(self._size, sample + 1)
         order = np.arange(sample + 1 - count, sample + 1) % self._size
+        warned = len(self.supervisor.warnings)
         decision = self.supervisor.on_event(sample, self._x_p[order], self._x_a[order])
+        for warning in self.supervisor.warnings[warned:]:
+            self.get_logger().warning(warning)
         self._next_event = decision.next_event_sample
         # In order: a decision after a pair change waits until that change is answered
         # (a lockstep controller takes its horizon from the newest status).
