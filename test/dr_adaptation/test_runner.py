@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from dr_adaptation.runner import run_batch, run_scenario
 from dr_adaptation.scenario import apply_overrides, load_scenario, scenario_from_document
 from dr_adaptation.summary import experiment_summary
@@ -276,7 +277,30 @@ def test_dr_design_prints_pairs_roots_and_intervals(capsys):
     assert design['desired']['correction_interval'] == pytest.approx(
         design['desired']['settling_time'] + 3 / 7.53, rel=1e-12)
     assert main([str(CONFIG / 'paper_sim.yaml')]) == 0
-    assert 'T_c' in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert 'T_c' in out
+    # The warning is there exactly when the scenario's 5 s is below T_c (29) of the
+    # realised nominal pair (on the default plant it is, by about 1 s).
+    realised = design['nominal_realised']['correction_interval']
+    assert realised == pytest.approx(design['nominal_realised']['settling_time'] + 3 / 7.53)
+    assert bool(design['warnings']) == (realised > 5.0)
+    assert ('warning: correction.interval 5 s' in out) == (realised > 5.0)
+
+
+def test_dr_design_warns_of_an_interval_shorter_than_t_c(tmp_path, capsys):
+    from dr_adaptation.cli.design import main
+
+    path = tmp_path / 'short.yaml'
+    document = yaml.safe_load((CONFIG / 'paper_sim.yaml').read_text())
+    document['adaptation_supervisor']['ros__parameters']['correction']['interval'] = 2.0
+    path.write_text(yaml.safe_dump(document))
+    assert main([str(path), '--json']) == 0
+    design = json.loads(capsys.readouterr().out)
+    needed = design['nominal_realised']['correction_interval']
+    assert needed > 2.0 and len(design['warnings']) == 1
+    assert 'correction.interval 2 s' in design['warnings'][0]
+    assert main([str(path)]) == 0
+    assert 'warning: correction.interval 2 s' in capsys.readouterr().out
 
 
 def test_all_states_are_names_in_the_summary(paper):

@@ -44,7 +44,24 @@ def design(scenario: Scenario, count: int = 6) -> dict[str, Any]:
             'settling_time': settle,
             'correction_interval': correction_interval(settle, cycles, frequency),
         }
+    result['warnings'] = interval_warnings(scenario, result['nominal_realised'])
     return result
+
+
+def interval_warnings(scenario: Scenario, realised: dict[str, Any]) -> list[str]:
+    """Warnings when ``correction.interval`` is shorter than T_c (29) of the realised pair.
+
+    ``realised`` is the design entry of the nominal pair as the actuator realises it on
+    the real plant (the scenario's ``plant_sim`` section).
+    """
+    correction = scenario.supervisor.correction
+    needed = realised['correction_interval']
+    if correction.interval == 0 or correction.interval >= needed:
+        return []
+    return [f'correction.interval {correction.interval:g} s is shorter than T_c (29) = '
+            f'{needed:.4g} s of the nominal pair as the actuator realises it on the real '
+            f'plant (sigma = {realised["spectral_abscissa"]:.4g} 1/s): steps would be '
+            'computed from transients']
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -74,6 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'  rightmost roots of (5) on the real plant: {roots}')
         print(f'  sigma = {item["spectral_abscissa"]:.4g} 1/s, T_s = '
               f'{item["settling_time"]:.4g} s, T_c = {item["correction_interval"]:.4g} s')
+    for warning in result['warnings']:
+        print(f'warning: {warning}')
     return 0
 
 
