@@ -137,9 +137,13 @@ class FreeResponseMonitor:
         self._passive_peak = 0.0
         self._segment_peak = 0.0
         self._next_block: int | None = None  #: first sample of the next block to fit
-        self._times: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self._first_block = -1  #: first sample of the segment's first block
+        #: End times [s] and ln e of the blocks after the first (the switch's own block
+        #: carries the step of the pair), and of every block's ln peak.
+        self._level_times: deque[float] = deque(maxlen=MAX_BLOCKS)
         self._log_level: deque[float] = deque(maxlen=MAX_BLOCKS)
-        self._log_peak: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self._peak_times: deque[float] = deque(maxlen=AMPLITUDE_BLOCKS)
+        self._log_peak: deque[float] = deque(maxlen=AMPLITUDE_BLOCKS)
         self._level = math.nan
 
     @property
@@ -152,16 +156,18 @@ class FreeResponseMonitor:
         self._passive_peak = peak
 
     def start_segment(self, first_sample: int) -> None:
-        """Start a segment: a new pair applies from ``first_sample`` (its block is skipped).
+        """Start a segment: a new pair applies from ``first_sample``.
 
         The reference becomes the larger of the passive peak and the peak of the segment
-        that ends here.
+        that ends here. The first block's peak counts, its residual does not (the block
+        holds the step from one pair to the other).
         """
         self.reference = max(self._passive_peak, self._segment_peak)
         self._segment_peak = 0.0
-        self._next_block = first_sample + self.block
-        self._times.clear()
+        self._next_block = self._first_block = first_sample
+        self._level_times.clear()
         self._log_level.clear()
+        self._peak_times.clear()
         self._log_peak.clear()
         self._level = math.nan
 
@@ -192,25 +198,28 @@ class FreeResponseMonitor:
         peaks = np.abs(blocks).max(axis=1)
         tiny = 1e-300
         for j in range(count):
-            end = start + (j + 1) * self.block - 1
-            self._times.append(end / self.sample_rate_hz)
-            self._log_level.append(math.log(max(float(levels[j]), tiny)))
+            first = start + j * self.block
+            end = (first + self.block - 1) / self.sample_rate_hz
+            self._peak_times.append(end)
             self._log_peak.append(math.log(max(float(peaks[j]), tiny)))
-        self._level = float(levels[-1])
+            if first != self._first_block:
+                self._level_times.append(end)
+                self._log_level.append(math.log(max(float(levels[j]), tiny)))
+                self._level = float(levels[j])
         self._segment_peak = max(self._segment_peak, float(peaks.max()))
         self._next_block = start + count * self.block
 
     def assess(self, seconds_to_next: float) -> FreeResponseAssessment:
         """Judge the blocks so far; ``seconds_to_next`` is the time to the next decision."""
-        n = len(self._times)
         reference = self.reference
-        if n < 2 or not reference > 0:
+        if not reference > 0:
             return FreeResponseAssessment(self._level, math.nan, False, False, '')
-        t = np.fromiter(self._times, float, n)
+        n = len(self._level_times)
+        t = np.fromiter(self._level_times, float, n)
         level = np.fromiter(self._log_level, float, n)
         rate = math.nan
         growing = False
-        if self._level > self.floor * reference and n >= self.min_periods:
+        if n >= self.min_periods and self._level > self.floor * reference:
             span = self.min_periods
             while True:
                 m = min(span, n)
@@ -228,11 +237,12 @@ class FreeResponseMonitor:
                 if m == n:
                     break
                 span *= 2
-        if n >= AMPLITUDE_BLOCKS:
-            peaks = np.fromiter(self._log_peak, float, n)[-AMPLITUDE_BLOCKS:]
+        if len(self._log_peak) == AMPLITUDE_BLOCKS:
+            peaks = np.fromiter(self._log_peak, float, AMPLITUDE_BLOCKS)
             peak = math.exp(peaks[-1])
             if peak > reference:  # already above the level before the change
-                slope, error = log_slope(t[-AMPLITUDE_BLOCKS:], peaks)
+                slope, error = log_slope(np.fromiter(self._peak_times, float,
+                                                     AMPLITUDE_BLOCKS), peaks)
                 heading = peak * math.exp(
                     slope * (seconds_to_next + self.block / self.sample_rate_hz))
                 bound = self.max_amplification * reference

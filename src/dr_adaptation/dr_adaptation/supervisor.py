@@ -135,6 +135,7 @@ class Supervisor:
         self._free_assessment: FreeResponseAssessment | None = None
         #: Warnings about the configuration found while running (the node logs them).
         self.warnings: list[str] = []
+        self._model_pair: tuple[float, float, float | None] | None = None
         self._history_length = self._needed_history()
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
@@ -476,29 +477,40 @@ class Supervisor:
         if self._free is not None:
             self._free.start_segment(sample + 1)
 
-    def _predicted_decay(self, gain: float, delay: float) -> str | None:
-        """Why the nominal model rejects the nominal pair, or None if it accepts it.
+    def _nominal_model_abscissa(self, gain: float, delay: float) -> float | None:
+        """Rightmost real part of (5) on the nominal model for the pair as applied [1/s].
 
-        The rightmost root of (5) on the nominal plant for the pair as the sampled loop
-        applies it (the zero-order hold adds T/2 to the delay) must have a real part
-        below -``safety.model_margin``. Only the switch-on is checked: a corrected pair
-        compensates the errors of the nominal model, so that model cannot judge it (its
-        free response is watched instead).
+        The zero-order hold adds T/2 to the delay. None if the spectrum cannot be had.
+        Computed once per pair (the switch-on asks twice).
         """
-        safety = self.config.safety
-        if not safety.model_check:
-            return None
+        if self._model_pair is not None and self._model_pair[:2] == (gain, delay):
+            return self._model_pair[2]
         from .spectrum import SpectrumError, coupled_spectrum
 
         nominal = self.config.nominal
         try:
-            spectrum = coupled_spectrum(nominal.primary, nominal.absorber, gain,
-                                        delay + 0.5 / self.sample_rate_hz, count=1)
+            sigma: float | None = coupled_spectrum(
+                nominal.primary, nominal.absorber, gain, delay + 0.5 / self.sample_rate_hz,
+                count=1).spectral_abscissa
         except SpectrumError:
-            return None  # no prediction: the measured free response decides
-        sigma = spectrum.spectral_abscissa
-        if sigma < -safety.model_margin:
+            sigma = None
+        self._model_pair = (gain, delay, sigma)
+        return sigma
+
+    def _predicted_decay(self, gain: float, delay: float) -> str | None:
+        """Why the nominal model rejects the nominal pair, or None if it accepts it.
+
+        The rightmost root of (5) on the nominal plant for the pair as the sampled loop
+        applies it must have a real part below -``safety.model_margin``. Only the
+        switch-on is checked: a corrected pair compensates the errors of the nominal
+        model, so that model cannot judge it (its free response is watched instead).
+        """
+        safety = self.config.safety
+        if not safety.model_check:
             return None
+        sigma = self._nominal_model_abscissa(gain, delay)
+        if sigma is None or sigma < -safety.model_margin:
+            return None  # without a prediction the measured free response decides
         return (f'the nominal model predicts a rightmost root of (5) at {sigma:.3g} 1/s for '
                 f'g = {gain:.4g} N/m, tau = {delay * 1e3:.4g} ms (needed below '
                 f'{0.0 - safety.model_margin:.3g} 1/s)')
@@ -508,14 +520,10 @@ class Supervisor:
         interval = self.config.correction.interval
         if interval == 0 or self.config.correction.strategy is Strategy.OFF:
             return
-        from .spectrum import SpectrumError, correction_interval, coupled_spectrum, settling_time
+        from .spectrum import correction_interval, settling_time
 
-        nominal = self.config.nominal
-        try:
-            sigma = coupled_spectrum(nominal.primary, nominal.absorber, self.gain,
-                                     self.delay + 0.5 / self.sample_rate_hz,
-                                     count=1).spectral_abscissa
-        except SpectrumError:
+        sigma = self._nominal_model_abscissa(self.gain, self.delay)
+        if sigma is None:
             return
         needed = correction_interval(settling_time(sigma, self.config.thresholds.settle_fraction),
                                      self.config.correction.cycles_per_window, self.frequency_hz)
