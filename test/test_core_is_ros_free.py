@@ -13,6 +13,10 @@ CORE = [
     'dr_adaptation.frequency', 'dr_adaptation.correction', 'dr_adaptation.supervisor',
     'dr_adaptation.scenario', 'dr_adaptation.runner', 'dr_adaptation.summary',
     'dr_adaptation.plots', 'dr_adaptation.cli.simulate', 'dr_adaptation.cli.design',
+    'dr_adaptation.streaming', 'dr_adaptation.study', 'dr_adaptation.study.config',
+    'dr_adaptation.study.family', 'dr_adaptation.study.labels', 'dr_adaptation.study.outcome',
+    'dr_adaptation.study.execute', 'dr_adaptation.study.outputs', 'dr_adaptation.study.figures',
+    'dr_adaptation.cli.study',
 ]
 
 BLOCKED = ['rclpy', 'rcl_interfaces', 'dr_interfaces', 'std_msgs', 'builtin_interfaces']

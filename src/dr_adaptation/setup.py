@@ -18,6 +18,7 @@ CONSOLE_SCRIPTS = [
     'dr-report = dr_adaptation.cli.report:main',
     'dr-export = dr_adaptation.cli.export:main',
     'dr-experiment = dr_adaptation.cli.experiment:main',
+    'dr-study = dr_adaptation.cli.study:main',
 ]
 
 # The repository's config/*.yaml; config/ is at the repository root, two levels up. The
