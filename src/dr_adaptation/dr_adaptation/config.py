@@ -130,7 +130,7 @@ class SafetyConfig(Frozen):
     free_response_floor: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = 0.05
     #: free_response: |x_p| growing so that it would pass this multiple of the reference
     #: peak by the next decision is a divergence.
-    max_amplification: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 2.0
+    max_amplification: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 2.5
     #: Do not switch the nominal DR on when the rightmost root of (5) on the nominal model
     #: (the hold's T/2 included) has a real part above -model_margin.
     model_check: bool = True

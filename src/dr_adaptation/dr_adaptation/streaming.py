@@ -13,7 +13,9 @@ window and the final window) and these statistics of x_p:
   pair change, segment j from pair change j on; a pair applies from the sample after
   its decision),
 * the peak ratio: max over the pair changes j of
-  peak(segment j) / max(passive peak, peak(segment j - 1)),
+  peak(segment j) / max(passive peak, peak(segment j - 1)), up to a safety stop (the
+  segment after the stop, the DR off, is the passive structure ringing down from
+  where the stop caught the loop: the stop cannot be late after it happened),
 * the RMS of x_p over the final window of the run (N_c nominal periods, the
   supervisor's data window),
 * the decisions (all of them, or all but the plain monitoring ones).
@@ -33,7 +35,7 @@ from numpy.typing import NDArray
 from .correction import rms
 from .runner import SampleSink, run_batch_loop
 from .scenario import Scenario
-from .supervisor import Decision, EventKind, Supervisor
+from .supervisor import Decision, EventKind, State, Supervisor
 
 FloatArray = NDArray[np.float64]
 
@@ -44,7 +46,9 @@ class CaseStatistics(NamedTuple):
     passive_peak: float  #: max |x_p| in the passive window before the DR switch-on [m]
     segment_peaks: list[float]  #: max |x_p| of each pair-change segment [m]
     change_samples: list[int]  #: first sample of segments 1, 2, ... (a pair in force)
-    peak_ratio: float  #: max_j peak_j / max(passive peak, peak_{j-1}); NaN: no change
+    #: max_j peak_j / max(passive peak, peak_{j-1}) over the changes before any safety
+    #: stop; NaN if no pair was ever in force (no change, or a stop at the switch-on)
+    peak_ratio: float
     final_rms: float  #: RMS(x_p) over the last data window (N_c nominal periods) [m]
     final_window: int  #: samples of that window
     decisions: list[Decision]  #: the kept decisions, in order
@@ -108,6 +112,8 @@ class StatisticsSink(SampleSink):
         self.counted = np.zeros(count, dtype=np.int64)  #: first sample not in ``peak``
         self.passive_peaks = np.full(count, math.nan)
         self.segment_peaks: list[list[float]] = [[] for _ in range(count)]
+        #: Segments counted by the peak ratio (those before a safety stop), per scenario.
+        self.judged_segments: list[int | None] = [None] * count
         self.change_samples: list[list[int]] = [[] for _ in range(count)]
         self.decisions: list[list[Decision]] = [[] for _ in range(count)]
         self.last_decisions: list[Decision | None] = [None] * count
@@ -166,6 +172,8 @@ class StatisticsSink(SampleSink):
             self.passive_peaks[index] = float(np.abs(x_p).max())
         self.segment_peaks[index].append(self._segment_peak(index, upto))
         self.change_samples[index].append(upto)
+        if decision.state is State.SAFETY_STOP and self.judged_segments[index] is None:
+            self.judged_segments[index] = len(self.segment_peaks[index])
         self.peak[index] = 0.0
         self.counted[index] = upto
 
@@ -181,7 +189,8 @@ class StatisticsSink(SampleSink):
         return [
             CaseStatistics(float(self.passive_peaks[i]), self.segment_peaks[i],
                            self.change_samples[i],
-                           peak_ratio(float(self.passive_peaks[i]), self.segment_peaks[i]),
+                           peak_ratio(float(self.passive_peaks[i]),
+                                      self.segment_peaks[i][:self.judged_segments[i]]),
                            float(self.final_rms[i]), self.final_windows[i], self.decisions[i],
                            int(self.monitor_events[i]), self.last_decisions[i])
             for i in range(len(self.decisions))]

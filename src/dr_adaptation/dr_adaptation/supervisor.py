@@ -136,6 +136,10 @@ class Supervisor:
         #: Warnings about the configuration found while running (the node logs them).
         self.warnings: list[str] = []
         self._model_pair: tuple[float, float, float | None] | None = None
+        #: Peak |x_p| of the passive structure seen before the switch-on [m].
+        self._passive_peak = 0.0
+        #: First correction event that waited for a growing free response (this pair).
+        self._growing_since: int | None = None
         self._history_length = self._needed_history()
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
@@ -204,7 +208,10 @@ class Supervisor:
         self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step,
                         self._taken, self._steps_done, self._reverts_in_a_row)
         # One pass over the new samples: the peak is NaN or inf if any sample is.
-        peak = max(float(np.abs(xp[-since_last:]).max()), float(np.abs(xa[-since_last:]).max()))
+        peak_p = float(np.abs(xp[-since_last:]).max())
+        peak = max(peak_p, float(np.abs(xa[-since_last:]).max()))
+        if self.gain == 0 and math.isfinite(peak_p):  # the passive structure
+            self._passive_peak = max(self._passive_peak, peak_p)
         if not math.isfinite(peak):
             return self._finish(sample, EventKind.MONITOR, self.state,
                                 'non-finite sample in the data; holding the pair',
@@ -268,13 +275,13 @@ class Supervisor:
         self._growth.clear()
         self._warn_interval()
         if self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE:
+            safety = self.config.safety
             self._free = FreeResponseMonitor(
-                self.sample_rate_hz, self.frequency_hz,
-                growth_factor=self.config.safety.growth_factor,
-                min_periods=self.config.safety.growth_periods,
-                floor=self.config.safety.free_response_floor,
-                max_amplification=self.config.safety.max_amplification)
-            self._free.set_passive_peak(float(np.abs(xp[-self._window_samples():]).max()))
+                self.sample_rate_hz, self.frequency_hz, growth_factor=safety.growth_factor,
+                min_periods=safety.growth_periods, floor=safety.free_response_floor,
+                max_amplification=safety.max_amplification)
+            # The reference of the switch-on: the peak of the passive phase before it.
+            self._free.set_passive_peak(self._passive_peak)
             self._free.start_segment(sample + 1)
         strategy = self.config.correction.strategy
         if strategy is Strategy.OFF:
@@ -360,6 +367,26 @@ class Supervisor:
                 self._correction_sample = sample + self._interval_samples()
             return self._finish(sample, kind, State.HOLDING_NOISE_FLOOR, reason, rms_p=rms_p,
                                 rms_a=rms_a)
+        assessment = self._free_assessment
+        if assessment is not None and assessment.growing:
+            # The window holds a growing free response: G^ (22) would measure a
+            # transient, not the steady state. Look again one period later, unless it
+            # has kept growing for a whole T_c: by (29) the free part of a stable pair
+            # has decayed to settle_fraction in that time, so this pair is not stable.
+            if self._growing_since is None:
+                self._growing_since = sample
+            waited = sample - self._growing_since
+            if waited >= self._interval_samples():
+                return self._diverging(
+                    sample, f'free response still growing ({assessment.growth_rate:.3g} '
+                    f'1/s) after {waited / self.sample_rate_hz:.3g} s, a whole '
+                    'correction interval', xp, xa)
+            self._correction_sample = sample + max(1, round(self._period_samples()))
+            return self._finish(
+                sample, kind, State.WAITING_STEADY_STATE,
+                f'free response still growing ({assessment.growth_rate:.3g} 1/s)',
+                rms_p=rms_p, rms_a=rms_a)
+        self._growing_since = None
         period = self._period_samples()
         measure = (harmonic_cycle_mismatch
                    if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
@@ -411,15 +438,6 @@ class Supervisor:
                 sample, kind, State.HOLDING,
                 f'RMS(x_p)/RMS(x_a) = {rms_p / rms_a if rms_a else math.inf:.3g} above '
                 f'{thresholds.upper:.3g} (31)',
-                rms_p=rms_p, rms_a=rms_a)
-        assessment = self._free_assessment
-        if assessment is not None and assessment.growing:
-            # The window holds a growing free response: G^ (22) would measure a
-            # transient, not the steady state. Look again one period later.
-            self._correction_sample = sample + max(1, round(self._period_samples()))
-            return self._finish(
-                sample, kind, State.WAITING_STEADY_STATE,
-                f'free response still growing ({assessment.growth_rate:.3g} 1/s)',
                 rms_p=rms_p, rms_a=rms_a)
         window = self._window_samples()
         g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
@@ -474,6 +492,7 @@ class Supervisor:
 
     def _restart_free_response(self, sample: int) -> None:
         """Start the free response of the pair that applies from ``sample + 1``."""
+        self._growing_since = None
         if self._free is not None:
             self._free.start_segment(sample + 1)
 
