@@ -370,3 +370,98 @@ def test_a_dead_absorber_sensor_and_an_undamped_nominal_do_not_crash():
     steps = [d for d in drive(undamped, 16_000, coupling=(800.0, 1.5))
              if d.kind is EventKind.CORRECTION]
     assert steps and math.isfinite(steps[0].k_hat)
+
+
+# ---------------------------------------------------------------- the free response
+def drive_free(sup, until, free):
+    """Steady responses (as ``drive``) plus a free part ``free(t, t_change)`` in x_p [m].
+
+    ``t_change`` is the time the pair in force was set (the free part restarts there).
+    """
+    decisions, t_change = [], 0.0
+    while 0 <= sup.next_event_sample <= until:
+        k = sup.next_event_sample
+        gk = transfer(sup.k_hat, sup.c_hat, (800.0, 1.5)) if sup.gain != 0 else 1.0
+        x_p, x_a = window(sup, k, 1e-4, gk)
+        n = x_p.size
+        t = np.arange(k + 1 - n, k + 1) / FS
+        if sup.gain != 0:
+            x_p = x_p + np.where(t >= t_change, free(t, t_change), 0.0)
+        decision = sup.on_event(k, x_p, x_a)
+        if decision.pair_changed:
+            t_change = (k + 1) / FS
+        decisions.append(decision)
+    return decisions
+
+
+def mode(sigma, amplitude=2e-5, hz=13.0):
+    return lambda t, t0: amplitude * np.exp(sigma * (t - t0)) * np.cos(2 * math.pi * hz * t)
+
+
+def test_free_response_decaying_after_the_switch_on_is_no_divergence():
+    decisions = drive_free(Supervisor(config()), 30_000, mode(-0.5, amplitude=1e-4))
+    assert not any(d.state in (State.SAFETY_STOP, State.REVERTED) for d in decisions)
+    assert sum(d.state is State.CORRECTING for d in decisions) >= 2  # (30) waits between
+
+
+def test_free_response_growing_after_the_switch_on_stops_the_dr():
+    decisions = drive_free(Supervisor(config()), 30_000, mode(0.5))
+    stop = decisions[-1]
+    assert stop.state is State.SAFETY_STOP and not stop.enabled and stop.pair_changed
+    assert 'free response grew' in stop.reason
+    # Before any correction step was computed from the growing windows.
+    assert not any(d.state is State.CORRECTING for d in decisions)
+    assert stop.sample < 14_999
+
+
+def test_a_correction_waits_while_the_free_part_grows_and_gives_up_after_t_c():
+    # growth_factor so large that only the correction gate sees the growth.
+    sup = Supervisor(config(safety={'max_displacement': 0.0, 'growth_factor': 1e9}))
+    decisions = drive_free(sup, 30_000, mode(0.1, amplitude=2e-5))
+    waits = [d for d in decisions if d.kind is EventKind.CORRECTION
+             and 'free response still growing' in d.reason]
+    assert waits and waits[0].sample == 14_999 and not any(d.pair_changed for d in waits)
+    assert not any(d.state is State.CORRECTING for d in decisions)  # no step from them
+    stop = decisions[-1]
+    assert stop.state is State.SAFETY_STOP and 'a whole correction interval' in stop.reason
+    assert stop.sample - waits[0].sample >= 5_000  # T_c = correction.interval = 5 s
+
+
+def test_a_step_followed_by_divergence_is_undone_and_no_more_are_taken():
+    # Stable after the switch-on; a free part that grows after step 1 (at 15 s) only.
+    sup = Supervisor(config())
+    free = mode(0.8)
+    decisions = drive_free(sup, 40_000, lambda t, t0: free(t, t0) * (14.9 < t0 < 15.1))
+    step = next(d for d in decisions if d.state is State.CORRECTING)
+    undo = next(d for d in decisions if d.state is State.REVERTED)
+    assert step.sample == 14_999 and undo.sample > step.sample and undo.pair_changed
+    assert 'step 1 undone' in undo.reason and 'no more steps' in undo.reason
+    on = next(d for d in decisions if d.kind is EventKind.DR_ON)
+    assert (undo.gain, undo.delay, undo.step) == (on.gain, on.delay, 0)
+    assert not any(d.pair_changed for d in decisions if d.sample > undo.sample)
+
+
+def test_the_nominal_dr_is_not_switched_on_when_the_nominal_model_calls_it_unstable():
+    # An undamped nominal absorber: the nominal model's rightmost root of (5) for the
+    # nominal pair is in the right half plane (computed independently below).
+    from dr_adaptation.spectrum import coupled_spectrum
+
+    cfg = config(nominal={'absorber_damping': 0.0, 'ground_damping': 0.0})
+    pair = tuned_pair(0.52, K_A + 45.0, 0.0, F_HAT)
+    sigma = coupled_spectrum(cfg.nominal.primary, cfg.nominal.absorber, pair.gain,
+                             pair.delay + 0.5 / FS).spectral_abscissa
+    assert sigma > 0
+    decision = drive(Supervisor(cfg), 6_000)[-1]
+    assert decision.sample == 4999 and decision.state is State.SAFETY_STOP
+    assert not decision.enabled and decision.gain == 0 and 'not switched on' in decision.reason
+    # Without the model check it is switched on.
+    off = Supervisor(config(nominal={'absorber_damping': 0.0, 'ground_damping': 0.0},
+                            safety={'model_check': False}))
+    assert next(d for d in drive(off, 6_000) if d.kind is EventKind.DR_ON).gain == pair.gain
+
+
+def test_an_interval_shorter_than_t_c_of_the_nominal_model_is_warned():
+    sup = Supervisor(config(correction={'interval': 0.5}))
+    on = next(d for d in drive(sup, 6_000) if d.kind is EventKind.DR_ON)
+    assert len(sup.warnings) == 1 and 'correction.interval 0.5 s' in sup.warnings[0]
+    assert 'warning: correction.interval 0.5 s' in on.reason

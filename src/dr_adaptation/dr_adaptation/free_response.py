@@ -55,8 +55,10 @@ class FreeResponseAssessment(NamedTuple):
     """What the monitor concluded at one decision."""
 
     level: float  #: e of the newest block: residual RMS after the forced fit [m]
-    growth_rate: float  #: fitted d(ln e)/dt over the shortest span [1/s], NaN if too few
-    growing: bool  #: the free part grows significantly (a correction must wait)
+    #: fitted d(ln e)/dt [1/s] over the shortest span that shows growth, else over the
+    #: shortest span; NaN if too few blocks or the free part is below the floor
+    growth_rate: float
+    growing: bool  #: significant growth over some span (a correction must wait)
     diverging: bool  #: growing by the factor, or the peak heading above the bound
     reason: str  #: why ``diverging`` (empty if not)
 
@@ -226,7 +228,9 @@ class FreeResponseMonitor:
                 slope, error = log_slope(t[-m:], level[-m:])
                 significant = slope > 0 and slope > SIGNIFICANCE * error
                 if m == self.min_periods:
-                    rate, growing = slope, significant
+                    rate = slope
+                if significant and not growing:  # the shortest span that shows growth
+                    rate, growing = slope, True
                 grown = math.exp(slope * (t[-1] - t[-m])) if significant else 1.0
                 if grown >= self.growth_factor:
                     return FreeResponseAssessment(
