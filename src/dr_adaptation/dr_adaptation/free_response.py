@@ -94,7 +94,8 @@ def block_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
     """
     # x less its projection (not |x|^2 - |Q^T x|^2, which loses sqrt(eps) of x)
     residual = blocks - (blocks @ orthonormal) @ orthonormal.T
-    return np.sqrt(np.einsum('ij,ij->i', residual, residual) / blocks.shape[1])
+    energy = np.einsum('ij,ij->i', residual, residual)
+    return np.asarray(np.sqrt(energy / blocks.shape[1]), dtype=float)
 
 
 def log_slope(t: FloatArray, y: FloatArray) -> tuple[float, float]:
