@@ -465,3 +465,22 @@ def test_an_interval_shorter_than_t_c_of_the_nominal_model_is_warned():
     on = next(d for d in drive(sup, 6_000) if d.kind is EventKind.DR_ON)
     assert len(sup.warnings) == 1 and 'correction.interval 0.5 s' in sup.warnings[0]
     assert 'warning: correction.interval 0.5 s' in on.reason
+
+
+def test_a_refused_safety_stop_is_asked_again_until_it_is_applied():
+    sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4,
+                                    'divergence_test': 'rms_trend'}))
+    decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (
+        1e-4 * 1.5 ** ((s - 5000) / 375) if s > 5000 else 1e-4))
+    stop = decisions[-1]
+    assert stop.state is State.SAFETY_STOP and stop.next_event_sample == -1
+    refused = sup.refuse(stop, 'the controller did not answer')
+    # Still a stop, reported as not applied (the DR is still on), asked again a window on.
+    assert refused.state is State.SAFETY_STOP and refused.enabled and not refused.pair_changed
+    assert 'NOT APPLIED' in refused.reason and refused.next_event_sample == stop.sample + 375
+    x_p, x_a = window(sup, refused.next_event_sample, 1e-3, 1.0)
+    again = sup.on_event(refused.next_event_sample, x_p, x_a)
+    assert again.state is State.SAFETY_STOP and again.pair_changed and not again.enabled
+    assert again.next_event_sample == -1 and '(asked again)' in again.reason
+    twice = sup.refuse(again, 'refused again')  # and again, for as long as it takes
+    assert twice.next_event_sample == again.sample + 375

@@ -136,6 +136,8 @@ class Supervisor:
         #: Warnings about the configuration found while running (the node logs them).
         self.warnings: list[str] = []
         self._model_pair: tuple[float, float, float | None] | None = None
+        #: The reason of a safety stop the driver could not apply (asked again).
+        self._stop_pending: str | None = None
         #: Peak |x_p| of the passive structure seen before the switch-on [m].
         self._passive_peak = 0.0
         #: First correction event that waited for a growing free response (this pair).
@@ -205,6 +207,13 @@ class Supervisor:
             raise ValueError(msg)
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
+        if self._stop_pending is not None:  # a refused safety stop: ask again
+            why, self._stop_pending = self._stop_pending, None
+            self._before = (self.gain, self.delay, True, self.k_hat, self.c_hat, self.step,
+                            self._taken, self._steps_done, self._reverts_in_a_row)
+            return self._finish(sample, EventKind.MONITOR, State.SAFETY_STOP,
+                                f'{why} (asked again)', rms_p=math.nan, rms_a=math.nan,
+                                changed=True, final=True)
         self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step,
                         self._taken, self._steps_done, self._reverts_in_a_row)
         # One pass over the new samples: the peak is NaN or inf if any sample is.
@@ -571,17 +580,31 @@ class Supervisor:
                             f'step {self.step + 1} undone: {why}; no more steps',
                             rms_p=rms_p, rms_a=rms_a, changed=True)
 
-    def refuse(self, decision: Decision, why: str) -> Decision:
+    def refuse(self, decision: Decision, why: str, not_before: int = 0) -> Decision:
         """The driver could not apply ``decision``'s pair: hold the previous one.
 
         Restores the pair, the estimates and the step count from before the decision
         (the schedule goes on) and returns the decision to report instead: state
         HOLDING, ``pair_changed`` False, the reason saying why.
+
+        A safety stop is never given up: the supervisor stays stopped, reports the stop
+        as not applied (``enabled`` True, what is in force) and asks for it again at the
+        next window (or at ``not_before``, the first sample the driver can still decide
+        at, if that is later), until it is applied.
         """
         if (not decision.pair_changed or self._before is None
                 or decision.sample != self._last_event):
             msg = 'refuse() takes the last decision, and only one that changed the pair'
             raise ValueError(msg)
+        if decision.state is State.SAFETY_STOP:
+            self._before = None
+            self._stop_pending = decision.reason
+            self.next_event_sample = max(decision.sample + self._monitor_spacing(),
+                                         not_before)
+            return decision._replace(
+                reason=f'{decision.reason}; NOT APPLIED ({why}): asked again at sample '
+                f'{self.next_event_sample}', enabled=True, pair_changed=False,
+                next_event_sample=self.next_event_sample)
         (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
          self.step, self._taken, self._steps_done, self._reverts_in_a_row) = self._before
         self._before = None

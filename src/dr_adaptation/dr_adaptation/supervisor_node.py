@@ -215,13 +215,14 @@ class SupervisorNode(Node):
 
     def _refused(self, decision: Decision, why: str) -> None:
         try:
-            held = self.supervisor.refuse(decision, why)
+            held = self.supervisor.refuse(decision, why, not_before=self._newest + 1)
         except ValueError:
             # Later decisions were taken meanwhile (realtime): they stand; say so.
             self.get_logger().error(f'pair of sample {decision.sample} not applied ({why}); '
                                     'later decisions were already taken')
             return
         self.get_logger().error(format_decision(held))
+        self._next_event = self.supervisor.next_event_sample  # a refused stop: asked again
         self._report(held, log=False)
 
     def _report(self, decision: Decision, *, log: bool = True) -> None:
