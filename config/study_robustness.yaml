@@ -36,7 +36,8 @@ schedule:                       # the schedule rule of every case [s]
   dr_on_time: 5.0               # nominal DR on
   settle_margin: 3.0            # first correction at dr_on_time + T_c + 3 s
   steps: 5                      # correction steps (correction.max_steps), every T_c
-  final_windows: 2              # run ends 2 data windows after the check of the last step
+  final_windows: 2              # run ends 2 data windows after the check of the last step,
+  slack_intervals: 2.0          # plus 2 T_c: room for the waits of (30), which delay every step
   max_interval: 15.0            # cap of T_c
   duration_bin: 10.0            # durations padded up to a multiple (one batch per bin)
   passive_window: 1.0           # passive peak: max |x_p| over the last 1 s before DR on

@@ -166,3 +166,21 @@ def test_study_overrides_are_applied_to_every_case_last():
     assert scenario.supervisor.correction.max_steps == 2
     assert scenario.supervisor.safety.revert_growth == 0.0
     assert scenario.plant.duration == 30.0
+
+
+def test_the_slack_lengthens_the_run_by_whole_intervals():
+    from dr_adaptation.study.labels import case_timing
+
+    plain = paper_family()
+    slack = StudyConfig.model_validate({
+        **plain.model_dump(mode='json'),
+        'schedule': {**plain.schedule.model_dump(mode='json'), 'slack_intervals': 2.0,
+                     'duration_bin': 0.001}})
+    interval, frequency = 5.0, 7.53
+    window = 3 / frequency
+    timing = case_timing(slack, interval, frequency, 3)
+    # first correction at 5 + T_c + 3 s; 5 steps, 2 T_c of slack, 2 windows.
+    assert timing.correction_start_time == pytest.approx(5.0 + 5.0 + 3.0)
+    assert timing.duration == pytest.approx(13.0 + 7 * 5.0 + 2 * window, abs=0.001)
+    assert case_timing(plain, interval, frequency, 3).duration == pytest.approx(
+        math.ceil((13.0 + 5 * 5.0 + 2 * window) / 10.0) * 10.0)

@@ -214,9 +214,11 @@ class StudySchedule(Frozen):
 
     DR on at ``dr_on_time``; first correction at dr_on_time + T_c + ``settle_margin``;
     then a correction every T_c (``correction.interval``), at most ``steps`` steps
-    (``correction.max_steps``); the run ends ``final_windows`` data windows (N_c / f^
-    each) after the correction event that checks the last step, padded up to a
-    multiple of ``duration_bin``. T_c is (29) for the realised nominal pair on the real
+    (``correction.max_steps``); the run ends ``slack_intervals`` T_c plus
+    ``final_windows`` data windows (N_c / f^ each) after the correction event that
+    checks the last step, padded up to a multiple of ``duration_bin``. The slack is
+    room for the waits of the steady-state check (30), which put every later step off
+    by the time it waited. T_c is (29) for the realised nominal pair on the real
     plant, T_s + N_c / f^ with T_s = ln(eps) / sigma, capped at ``max_interval``. When
     that pair is unstable (T_c infinite) the ``fallback`` is used: ``desired_pair``,
     T_c of the desired pair on the real plant (if it is unstable too: ``max_interval``),
@@ -227,6 +229,7 @@ class StudySchedule(Frozen):
     settle_margin: NonNegative = 3.0
     steps: Annotated[int, Field(ge=1, le=100)] = 5
     final_windows: Annotated[int, Field(ge=1, le=100)] = 2
+    slack_intervals: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = 0.0
     max_interval: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 15.0
     duration_bin: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 10.0
     #: The passive peak is max |x_p| over this many seconds before the switch-on.

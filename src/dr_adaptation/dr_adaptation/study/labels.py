@@ -45,7 +45,8 @@ def case_timing(config: StudyConfig, interval: float, frequency_hz: float,
     schedule = config.schedule
     start = schedule.dr_on_time + interval + schedule.settle_margin
     window = cycles_per_window / frequency_hz  # T_d = N_c / f^ (29)
-    end = start + schedule.steps * interval + schedule.final_windows * window
+    end = (start + (schedule.steps + schedule.slack_intervals) * interval
+           + schedule.final_windows * window)
     bins = math.ceil(end / schedule.duration_bin - 1e-9)
     return Timing(start, interval, bins * schedule.duration_bin)
 
