@@ -46,21 +46,28 @@ def write_figures(out: Path, outcomes: Sequence[dict[str, Any]],
 
     fig, ax = plt.subplots(figsize=(7.5, 5.5), layout='constrained')
     stable = labels == STABLE
+    # The unstable and marginal cases first, small and faint: in this family they are
+    # most of the cases and would hide the stable ones the colour is about.
+    for label, marker, colour in ((UNSTABLE, '.', 'tab:red'), (MARGINAL, '.', 'tab:orange')):
+        chosen = labels == label
+        ax.scatter(x[chosen], y[chosen], s=3, marker=marker, c=colour, alpha=0.25,
+                   linewidths=0, label=f'{label} ({int(chosen.sum())})')
     coloured = stable & np.isfinite(reduction) & (reduction > 0)
     if coloured.any():
         low = max(float(reduction[coloured].min()), 1e-8)
         high = max(float(reduction[coloured].max()), low * 10)
-        points = ax.scatter(x[coloured], y[coloured], c=reduction[coloured], s=16,
-                            cmap='viridis', norm=LogNorm(low, high), label='stable')
-        fig.colorbar(points, ax=ax, label='RMS after 3 steps / nominal-DR RMS')
+        points = ax.scatter(x[coloured], y[coloured], c=reduction[coloured], s=18,
+                            cmap='viridis', norm=LogNorm(low, high),
+                            edgecolors='black', linewidths=0.3,
+                            label=f'stable ({int(stable.sum())})')
+        fig.colorbar(points, ax=ax, label='stable: RMS after 3 steps / nominal-DR RMS')
     other = stable & ~coloured
-    ax.scatter(x[other], y[other], s=16, facecolors='none', edgecolors='grey',
+    ax.scatter(x[other], y[other], s=18, facecolors='none', edgecolors='grey',
                label='stable, < 3 steps')
-    for label, marker, colour in ((MARGINAL, 'D', 'tab:orange'), (UNSTABLE, 'x', 'tab:red')):
-        chosen = labels == label
-        ax.scatter(x[chosen], y[chosen], s=14, marker=marker, c=colour, label=label)
-    ax.scatter(x[stopped], y[stopped], s=60, marker='s', facecolors='none',
-               edgecolors='black', linewidths=0.8, label='safety stop')
+    stopped_stable = stopped & stable
+    ax.scatter(x[stopped_stable], y[stopped_stable], s=70, marker='s', facecolors='none',
+               edgecolors='black', linewidths=1.0,
+               label=f'stable, safety stop ({int(stopped_stable.sum())})')
     ax.set_xlabel(x_name)
     ax.set_ylabel(y_name)
     ax.set_title(f'Convergence map, {len(outcomes)} cases')
