@@ -86,19 +86,24 @@ def validate(model: type[ModelT], values: Mapping[str, Any], prefix: str = '') -
 ROS_STANDARD_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
-def read_parameter_file(path: str | Path) -> dict[str, Any]:
-    """Parse a ROS 2 parameter file (YAML); :class:`ParameterError` if it cannot be read."""
+def read_yaml_file(path: str | Path, what: str) -> Any:
+    """Parse a YAML file; :class:`ParameterError` naming ``what`` if it cannot be read."""
     import yaml
 
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+        return yaml.safe_load(path.read_text(encoding='utf-8'))
     except OSError as err:
-        msg = f'{path}: cannot read the parameter file ({err.strerror})'
+        msg = f'{path}: cannot read the {what} ({err.strerror})'
         raise ParameterError(msg) from err
     except yaml.YAMLError as err:
         msg = f'{path}: not valid YAML ({err})'
         raise ParameterError(msg) from err
+
+
+def read_parameter_file(path: str | Path) -> dict[str, Any]:
+    """Parse a ROS 2 parameter file (YAML); :class:`ParameterError` if it cannot be read."""
+    document = read_yaml_file(path, 'parameter file')
     if document is None:
         return {}
     if not isinstance(document, dict):

@@ -34,6 +34,7 @@ from dr_controller.parameters import (
     ParameterError,
     describe_validation_error,
     read_parameter_file,
+    read_yaml_file,
 )
 from dr_plant_sim.config import Frozen
 from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
@@ -319,17 +320,11 @@ def load_study(path: str | Path, cases: int | None = None, seed: int | None = No
 
     ``cases`` and ``seed`` replace the file's defaults (validated the same way).
     """
-    import yaml
-
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except OSError as err:
-        msg = f'{path}: cannot read the study file ({err.strerror})'
-        raise StudyError(msg) from None
-    except yaml.YAMLError as err:
-        msg = f'{path}: not valid YAML ({err})'
-        raise StudyError(msg) from None
+        document = read_yaml_file(path, 'study file')
+    except ParameterError as err:
+        raise StudyError(str(err)) from None
     if isinstance(document, dict):
         document = dict(document)
         if cases is not None:
