@@ -133,12 +133,17 @@ def test_no_excitation_makes_the_step_inoperable_and_holds():
     assert sup.next_event_sample > 0  # it keeps monitoring
 
 
-def test_growth_over_consecutive_windows_stops_the_dr():
+def rms_trend_stop():
+    """A supervisor with the RMS-trend rule stopped by x_p growing 1.5x a window."""
     sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4,
                                     'divergence_test': 'rms_trend'}))
     decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (
         1e-4 * 1.5 ** ((s - 5000) / 375) if s > 5000 else 1e-4))
-    stop = decisions[-1]
+    return sup, decisions[-1]
+
+
+def test_growth_over_consecutive_windows_stops_the_dr():
+    _, stop = rms_trend_stop()
     assert stop.state is State.SAFETY_STOP and not stop.enabled and stop.pair_changed
     assert stop.next_event_sample == -1
     assert 5000 < stop.sample < 5000 + 6 * 375
@@ -468,11 +473,7 @@ def test_an_interval_shorter_than_t_c_of_the_nominal_model_is_warned():
 
 
 def test_a_refused_safety_stop_is_asked_again_until_it_is_applied():
-    sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4,
-                                    'divergence_test': 'rms_trend'}))
-    decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (
-        1e-4 * 1.5 ** ((s - 5000) / 375) if s > 5000 else 1e-4))
-    stop = decisions[-1]
+    sup, stop = rms_trend_stop()
     assert stop.state is State.SAFETY_STOP and stop.next_event_sample == -1
     refused = sup.refuse(stop, 'the controller did not answer')
     # Still a stop, reported as not applied (the DR is still on), asked again a window on.
