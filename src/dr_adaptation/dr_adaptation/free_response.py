@@ -200,15 +200,15 @@ class FreeResponseMonitor:
         levels = block_residuals(blocks, self._basis)
         peaks = np.abs(blocks).max(axis=1)
         tiny = 1e-300
-        for j in range(count):
-            first = start + j * self.block
-            end = (first + self.block - 1) / self.sample_rate_hz
-            self._peak_times.append(end)
-            self._log_peak.append(math.log(max(float(peaks[j]), tiny)))
-            if first != self._first_block:
-                self._level_times.append(end)
-                self._log_level.append(math.log(max(float(levels[j]), tiny)))
-                self._level = float(levels[j])
+        ends = ((start - 1 + self.block * np.arange(1, count + 1)) / self.sample_rate_hz)
+        self._peak_times.extend(ends.tolist())
+        self._log_peak.extend(np.log(np.maximum(peaks, tiny)).tolist())
+        # The switch's own block carries the step of the pair: its residual is not kept.
+        first = 1 if start == self._first_block else 0
+        if count > first:
+            self._level_times.extend(ends[first:].tolist())
+            self._log_level.extend(np.log(np.maximum(levels[first:], tiny)).tolist())
+            self._level = float(levels[-1])
         self._segment_peak = max(self._segment_peak, float(peaks.max()))
         self._next_block = start + count * self.block
 
@@ -218,11 +218,11 @@ class FreeResponseMonitor:
         if not reference > 0:
             return FreeResponseAssessment(self._level, math.nan, False, False, '')
         n = len(self._level_times)
-        t = np.fromiter(self._level_times, float, n)
-        level = np.fromiter(self._log_level, float, n)
         rate = math.nan
         growing = False
         if n >= self.min_periods and self._level > self.floor * reference:
+            t = np.fromiter(self._level_times, float, n)
+            level = np.fromiter(self._log_level, float, n)
             span = self.min_periods
             while True:
                 m = min(span, n)

@@ -16,12 +16,14 @@ runs the checks (30)-(32), measures G^ (22) and applies the recursive step (28),
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
 import numpy as np
+from dr_plant_sim.config import AbsorberConfig, PrimaryConfig
 from numpy.typing import ArrayLike
 
 from .config import DivergenceTest, SteadyStateMeasure, Strategy, SupervisorConfig
@@ -84,6 +86,22 @@ class Decision(NamedTuple):
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
+@functools.lru_cache(maxsize=256)
+def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gain: float,
+                           delay: float) -> float | None:
+    """Rightmost real part of (5) for (gain, delay) on a plant [1/s]; None if unknown.
+
+    Cached: the supervisors of a batch that share their nominal values ask once.
+    """
+    from .spectrum import SpectrumError, coupled_spectrum
+
+    try:
+        return float(coupled_spectrum(primary, absorber, gain, delay,
+                                      count=1).spectral_abscissa)
+    except SpectrumError:
+        return None
+
+
 #: After this many steps undone in a row the supervisor takes no more steps (holds).
 MAX_REVERTS_IN_A_ROW = 2
 _new_decision = tuple.__new__
@@ -513,15 +531,9 @@ class Supervisor:
         """
         if self._model_pair is not None and self._model_pair[:2] == (gain, delay):
             return self._model_pair[2]
-        from .spectrum import SpectrumError, coupled_spectrum
-
         nominal = self.config.nominal
-        try:
-            sigma: float | None = coupled_spectrum(
-                nominal.primary, nominal.absorber, gain, delay + 0.5 / self.sample_rate_hz,
-                count=1).spectral_abscissa
-        except SpectrumError:
-            sigma = None
+        sigma = nominal_model_abscissa(nominal.primary, nominal.absorber, gain,
+                                       delay + 0.5 / self.sample_rate_hz)
         self._model_pair = (gain, delay, sigma)
         return sigma
 
