@@ -86,10 +86,16 @@ adaptation_supervisor:
       upper: 1.0              # (31) RMS(x_p)/RMS(x_a)
       lower: 0.0              # (32) RMS(x_p) [m]
       converged_step: 0.0     # relative step below which it holds; 0 = never
-    safety:
+    safety:                   # the supervisory routine (docs/supervisory-routine.md)
       max_displacement: 0.05  # [m]
-      growth_factor: 3.0
-      growth_windows: 4
+      divergence_test: free_response  # free_response | rms_trend (the earlier RMS rule)
+      growth_factor: 3.0      # fitted growth of the free part over a span that stops
+      growth_windows: 4       # rms_trend only
+      growth_periods: 10      # shortest span of the growth fit [nominal periods]
+      free_response_floor: 0.05  # judge the free part above this x the reference peak
+      max_amplification: 2.5  # a peak heading above this x the reference stops
+      model_check: true       # not switched on if the nominal model calls the pair unstable
+      model_margin: 0.0       # [1/s] decay the nominal model must predict
       revert_growth: 1.2      # undo a step after which RMS(x_p) > 1.2x its own (0 = never)
     detection:
       window: 2.0             # [s]
