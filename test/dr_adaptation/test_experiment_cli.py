@@ -66,6 +66,15 @@ def test_dr_experiment_writes_summary_bag_and_report_equal_to_the_offline_run(tm
     assert np.array_equal(run.x_p[:16_000], record.x_p)
     assert [(d.sample, d.state, d.gain) for d in run.decisions] == [
         (d.sample, d.state, d.gain) for d in record.decisions]
+    # What dr-experiment falls back on when the monitor missed messages: the same run.
+    from dr_adaptation.experiment import record_from_bag
+
+    kept = record_from_bag(out / 'bag', 16_000)
+    assert kept is not None
+    assert np.array_equal(kept.x_p, record.x_p) and np.array_equal(kept.u, record.u)
+    assert np.array_equal(kept.gain, record.gain) and np.array_equal(kept.delay, record.delay)
+    assert [d.sample for d in kept.decisions] == [d.sample for d in record.decisions]
+    assert record_from_bag(out / 'bag', 16_001) is None  # a missing sample: not whole
 
     # The report was made from the bag alone.
     report = json.loads((out / 'report' / 'summary.json').read_text())

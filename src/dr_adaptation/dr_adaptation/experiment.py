@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
 import yaml
 
 from .runner import RunRecord
@@ -59,6 +60,39 @@ class ExperimentResult:
     startup_time: float  #: from starting the nodes to the first sample [s]
     domain_id: int
     logs: dict[str, Path] = field(default_factory=dict)
+    #: Why the monitor's own record is incomplete ('' if it is complete); the run itself
+    #: may still be whole in the bag (see :func:`record_from_bag`).
+    monitor_gap: str = ''
+
+
+def record_from_bag(bag: Path, n_samples: int) -> RunRecord | None:
+    """Return the run as the recorder kept it; None if it misses a sample or command.
+
+    Every sample 0 .. n - 1 with its command, and the decisions, from the bag alone.
+    """
+    from .bag import BagError, read_run
+
+    try:
+        run = read_run(bag)
+    except BagError:
+        return None
+    commands = run.commands
+    if commands is None or not run.decisions:
+        return None
+    keep = run.sample < n_samples
+    samples = run.sample[keep]
+    if samples.size != n_samples or np.any(samples != np.arange(n_samples)):
+        return None
+    chosen = commands['sample'] < n_samples
+    order, first = np.unique(commands['sample'][chosen], return_index=True)
+    if order.size != n_samples:
+        return None
+    u, gain, delay = (commands[name][chosen][first] for name in ('u', 'gain', 'delay'))
+    time_s = np.arange(n_samples) / run.sample_rate_hz
+    decisions = sorted((d for d in run.decisions if d.sample < n_samples),
+                       key=lambda d: d.sample)
+    return RunRecord(run.sample_rate_hz, time_s, run.x_p[keep], run.x_a[keep],
+                     run.excitation[keep], u, gain, delay, decisions)
 
 
 def experiment_document(scenario: Scenario, *, monitors: int = 1) -> dict[str, Any]:
@@ -318,10 +352,11 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 rig.wrap(emulator, emulator=True), env=env,
                 stdout=log_files['dr-rig-emulator'], stderr=subprocess.STDOUT)
         _spin(context, nodes, monitor, processes, logs, started + timeout, executor,
-              every_sample=rig is None)
+              every_sample=rig is None, recording=bag is not None)
         record = monitor.record()
+        gap = monitor.exit_request[1] if monitor.exit_request[0] == 0 else ''
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
-                                domain, logs)
+                                domain, logs, monitor_gap=gap)
     finally:
         for name, process in processes.items():
             # The recorder last: it writes what the middleware still holds, then closes.
@@ -362,7 +397,8 @@ def _in_process_nodes(context: Any) -> list[Any]:
 
 def _spin(context: Any, nodes: list[Any], monitor: Any,
           processes: dict[str, subprocess.Popen[bytes]], logs: dict[str, Path],
-          deadline: float, executor_kind: str, every_sample: bool = True) -> None:
+          deadline: float, executor_kind: str, every_sample: bool = True,
+          recording: bool = False) -> None:
     """Spin the monitor (and in-process nodes) until the run is complete.
 
     In lockstep every sample and command must arrive; on a rig (``every_sample``
@@ -406,7 +442,15 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
             return
         if plant_done_at and (monitor.complete() or not every_sample) and monitor.quiet_for(
                 0.3 if every_sample else 1.0):
-            request_exit(monitor, 0)
+            request_exit(monitor, 0, '' if monitor.decisions else
+                         'no status of the supervisor arrived at the monitor')
+        elif (plant_done_at and recording and monitor.samples_received == monitor.n_samples
+              and monitor.quiet_for(2.0)):
+            # The monitor missed commands, but the recorder has its own copy: the run
+            # is judged from the bag (the caller checks that it is whole).
+            request_exit(monitor, 0, (
+                f'only {monitor.commands_received} commands of {monitor.n_samples} arrived '
+                'at the monitor'))
         elif plant_done_at and now - plant_done_at[0] > 15.0:
             request_exit(monitor, 1, (
                 f'the plant finished but only {monitor.samples_received} samples and '

@@ -33,6 +33,10 @@ from .scenario import Scenario
 from .summary import summary_window, window_rms
 from .supervisor import Decision
 
+#: [s] how long the monitor must see its commands and statuses matched before it
+#: subscribes to the samples (see ExperimentMonitor._subscribe_samples_when_matched).
+MATCH_SETTLE_S = 0.3
+
 
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
@@ -65,12 +69,23 @@ class ExperimentMonitor(Node):
                                                   self._on_command, SAMPLE_QOS, raw=True)
         self._statuses = self.create_subscription(AdaptationStatus, ADAPTATION_STATUS,
                                                   self._on_status, STATUS_QOS)
+        self._matched_since: float | None = None
         self._gate = wall_timer(self, 0.02, self._subscribe_samples_when_matched)
         if progress is not None:
             self.create_timer(1.0, self._report)
 
     def _subscribe_samples_when_matched(self) -> None:
         if self._commands.get_publisher_count() < 1 or self._statuses.get_publisher_count() < 1:
+            self._matched_since = None
+            return
+        # This node's view of a match can come before the writer's (DDS matches each
+        # side on its own): seen here as the controller's first burst of commands, or
+        # the first statuses, not arriving. A mitigation, not the fix (issue 11): stay
+        # matched for MATCH_SETTLE_S before the samples, and so the plant, may start.
+        now = time.monotonic()
+        if self._matched_since is None:
+            self._matched_since = now
+        if now - self._matched_since < MATCH_SETTLE_S:
             return
         self._gate.cancel()
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,

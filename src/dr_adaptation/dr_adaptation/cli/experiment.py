@@ -135,6 +135,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     record = result.record
     if sys.stdout.isatty() and not args.quiet:
         print()
+    if result.monitor_gap:
+        # The monitor is an observer: what it missed, the recorder may have.
+        from ..experiment import record_from_bag
+
+        whole = None if bag is None else record_from_bag(bag, scenario.plant.n_samples)
+        if whole is None:
+            fail(f'the experiment failed: {result.monitor_gap}, and '
+                 + ('there is no bag' if bag is None else f'the bag {bag} is not whole either'),
+                 code=1)
+        print(f'dr-experiment: {result.monitor_gap}; the summary is made from the bag, '
+              'which holds every sample, command and decision')
+        record = whole
     seconds = result.wall_time
     print(f'dr-experiment: {record.time.size} samples in {seconds:.2f} s of wall time '
           f'({record.time.size / seconds:.0f} samples/s, '
