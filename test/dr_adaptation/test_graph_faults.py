@@ -547,6 +547,9 @@ def test_nan_and_absurd_samples_into_a_running_controller(tmp_path, domains) -> 
                      and recorder.actuation.get_publisher_count() >= 1)
             or controller.poll() is not None, timeout=30.0), 'no controller'
         assert controller.poll() is None, processes.log('dr_controller')
+        # This side sees the controller's writer before that writer has matched this
+        # reader (seen in CI: the command for sample 0 lost); let its side catch up.
+        recorder.spin_until(lambda: False, timeout=0.5)
         for block in (range(0, 200), range(200, 300)):
             if block.start:
                 recorder.spin_until(lambda: False, timeout=1.1)  # past the log throttle
