@@ -134,7 +134,7 @@ def test_no_excitation_makes_the_step_inoperable_and_holds():
 
 
 def rms_trend_stop():
-    """A supervisor with the RMS-trend rule stopped by x_p growing 1.5x a window."""
+    """Return a supervisor with the RMS-trend rule stopped by x_p growing 1.5x a window."""
     sup = Supervisor(config(safety={'growth_factor': 2.0, 'growth_windows': 4,
                                     'divergence_test': 'rms_trend'}))
     decisions = drive(sup, 12_000, amplitude_p=lambda s, k, c: (

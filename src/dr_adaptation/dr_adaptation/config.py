@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Annotated
 
 from dr_plant_sim.config import AbsorberConfig, Frozen, PrimaryConfig
@@ -27,7 +27,7 @@ class SteadyStateMeasure(str, Enum):
     HARMONIC = 'harmonic'  #: the phasors at f^ only; noise adds ~sqrt(2 pi / L) sigma / A
 
 
-class DivergenceTest(str, Enum):
+class DivergenceTest(StrEnum):
     """How the safety routine tells a divergence from a transient."""
 
     #: The free response (x_p less the forced part at f^), block by block; see

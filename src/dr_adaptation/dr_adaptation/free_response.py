@@ -174,11 +174,6 @@ class FreeResponseMonitor:
         self._log_peak.clear()
         self._level = math.nan
 
-    @property
-    def segment_peak(self) -> float:
-        """The peak |x_p| of the blocks fitted since the last pair change [m]."""
-        return self._segment_peak
-
     def update(self, sample: int, x_p: FloatArray) -> None:
         """Fit the whole blocks that ended by ``sample``; ``x_p`` ends at ``sample``."""
         if self._next_block is None:
