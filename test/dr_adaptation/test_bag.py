@@ -133,7 +133,7 @@ def test_metadata_is_rosbag2_version_9(written) -> None:  # noqa: ANN001
     # Version 9: a YAML sequence of profiles with the enum names (not a string).
     (profile,) = samples['offered_qos_profiles']
     assert profile['history'] == 'keep_last' and profile['depth'] == bag.SAMPLE_QOS.depth
-    assert profile['reliability'] == 'reliable' and profile['durability'] == 'volatile'
+    assert profile['reliability'] == 'reliable' and profile['durability'] == 'transient_local'
     assert by_name['/adaptation_status']['offered_qos_profiles'][0]['durability'] == \
         'transient_local'
     assert by_name['/clock']['offered_qos_profiles'][0]['reliability'] == 'best_effort'

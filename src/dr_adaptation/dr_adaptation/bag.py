@@ -110,7 +110,7 @@ def _qos(history: QosHistory, depth: int, reliability: QosReliability,
 #: The offered QoS of each topic as ``dr_controller.topics`` defines it (the publishers'
 #: profiles; liveliness and durations as rmw reports them for those profiles).
 SAMPLE_QOS = _qos(QosHistory.KEEP_LAST, 100_000, QosReliability.RELIABLE,
-                  QosDurability.VOLATILE)  # topics.SAMPLE_QOS (a test keeps them equal)
+                  QosDurability.TRANSIENT_LOCAL)  # topics.SAMPLE_QOS (a test keeps them equal)
 STATUS_QOS = _qos(QosHistory.KEEP_LAST, 100, QosReliability.RELIABLE,
                   QosDurability.TRANSIENT_LOCAL)
 CLOCK_QOS = _qos(QosHistory.KEEP_LAST, 1, QosReliability.BEST_EFFORT, QosDurability.VOLATILE)

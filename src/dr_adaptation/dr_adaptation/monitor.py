@@ -14,12 +14,11 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from dr_controller.node_runtime import wall_timer
 from dr_controller.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
-    SAMPLE_QOS,
+    OBSERVER_QOS,
     STATUS_QOS,
 )
 from dr_controller.wire import decode_actuation, decode_displacement
@@ -32,11 +31,6 @@ from .runner import RunRecord
 from .scenario import Scenario
 from .summary import summary_window, window_rms
 from .supervisor import Decision
-
-#: [s] how long the monitor must see its commands and statuses matched before it
-#: subscribes to the samples (see ExperimentMonitor._subscribe_samples_when_matched).
-MATCH_SETTLE_S = 0.3
-
 
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
@@ -62,34 +56,17 @@ class ExperimentMonitor(Node):
         self._progress = progress
         frequency = scenario.supervisor.nominal.frequency_hz or plant.excitation.frequency_hz
         self._window = summary_window(self.rate, frequency)
-        # The plant starts when enough readers of displacements are matched; this node
-        # subscribes to them only once its commands and statuses are matched too, so
-        # it cannot be counted ready and still miss the first commands.
-        self._commands = self.create_subscription(ActuationCommand, ACTUATION,
-                                                  self._on_command, SAMPLE_QOS, raw=True)
-        self._statuses = self.create_subscription(AdaptationStatus, ADAPTATION_STATUS,
-                                                  self._on_status, STATUS_QOS)
-        self._matched_since: float | None = None
-        self._gate = wall_timer(self, 0.02, self._subscribe_samples_when_matched)
+        # Observer QoS (transient local): whatever the writers already sent before they
+        # matched this node arrives too, so it cannot miss the first commands or statuses
+        # (the reader-first race: dr_controller.topics).
+        self.create_subscription(ActuationCommand, ACTUATION, self._on_command, OBSERVER_QOS,
+                                 raw=True)
+        self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
+                                 STATUS_QOS)
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample,
+                                 OBSERVER_QOS, raw=True)
         if progress is not None:
             self.create_timer(1.0, self._report)
-
-    def _subscribe_samples_when_matched(self) -> None:
-        if self._commands.get_publisher_count() < 1 or self._statuses.get_publisher_count() < 1:
-            self._matched_since = None
-            return
-        # This node's view of a match can come before the writer's (DDS matches each
-        # side on its own): seen here as the controller's first burst of commands, or
-        # the first statuses, not arriving. A mitigation, not the fix (issue 11): stay
-        # matched for MATCH_SETTLE_S before the samples, and so the plant, may start.
-        now = time.monotonic()
-        if self._matched_since is None:
-            self._matched_since = now
-        if now - self._matched_since < MATCH_SETTLE_S:
-            return
-        self._gate.cancel()
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
-                                 raw=True)
 
     def _on_sample(self, data: bytes) -> None:
         msg = decode_displacement(data)

@@ -11,7 +11,8 @@ Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock
 (the receive time in the data's time base). A replay is thus time-true in sim time.
 
 Loss: in lockstep nothing is dropped (reliable, with the deep history of
-``topics.SAMPLE_QOS``: the recorder would have to fall 10 s behind to lose a sample;
+``topics.OBSERVER_QOS``, transient local, so nothing a writer sent before it matched
+the recorder is lost; the recorder would have to fall 10 s behind to lose a sample;
 the counts and any gaps in the sample indices are logged at the end). Every
 ``flush_period`` of data and of wall time the open split file is closed and
 ``metadata.yaml`` rewritten: a SIGKILL loses at most
@@ -50,7 +51,7 @@ from dr_controller.topics import (
     CLOCK,
     CLOCK_QOS,
     DISPLACEMENTS,
-    SAMPLE_QOS,
+    OBSERVER_QOS,
     STATUS_QOS,
 )
 from dr_controller.wire import decode_displacement
@@ -74,8 +75,8 @@ RECORD_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                               durability=CLOCK_QOS.durability)
 #: Graph name -> (message type, QoS) of every recorded topic.
 SUBSCRIPTIONS = {
-    DISPLACEMENTS: (DisplacementSample, SAMPLE_QOS),
-    ACTUATION: (ActuationCommand, SAMPLE_QOS),
+    DISPLACEMENTS: (DisplacementSample, OBSERVER_QOS),
+    ACTUATION: (ActuationCommand, OBSERVER_QOS),
     ADAPTATION_STATUS: (AdaptationStatus, STATUS_QOS),
     CLOCK: (ClockMsg, RECORD_CLOCK_QOS),
     PARAMETER_EVENTS: (ParameterEvent, qos_profile_parameter_events),

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 from dr_controller.node_runtime import run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
-from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS
+from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
 from dr_controller.wire import decode_displacement
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from dr_interfaces.srv import EvaluatePair
@@ -82,7 +82,7 @@ class SupervisorNode(Node):
         self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
         wall_timer(self, 0.1, self._watch_request)
         self.create_service(EvaluatePair, '~/evaluate_pair', self._evaluate_pair)

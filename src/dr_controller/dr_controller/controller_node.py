@@ -40,6 +40,7 @@ from .topics import (
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
+    LOOP_QOS,
     SAMPLE_QOS,
     STATUS_QOS,
     stamp_of_sample,
@@ -76,7 +77,7 @@ class ControllerNode(Node):
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, SAMPLE_QOS,
+        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)

@@ -10,6 +10,17 @@ until its DDS lease ends and never acknowledges; a KEEP_ALL writer then fills up
 ~5,000 samples and its publish fails, taking the plant or the controller with it. A
 realtime plant uses a shorter history so it never blocks. ``adaptation_status`` is latched
 (transient local): a node that starts late still gets the supervisor's last decisions.
+
+Writers of every topic are transient local, and so are the readers of the observers
+(monitor, recorder: :data:`OBSERVER_QOS`). DDS matches a writer and a reader on each side
+on its own: a reader can see its writer (``get_publisher_count()``) before the writer
+has matched the reader, and a volatile writer sends nothing to a reader it has not
+matched. That is how the monitor lost the controller's first burst of commands
+(issue 11; ``test/dr_controller/test_late_reader.py`` reproduces it). A transient-local
+writer sends its history to a transient-local reader when it matches it, however late,
+so an observer misses nothing the writer still holds. The loop's own readers (the
+controller, the supervisor, the plant: :data:`LOOP_QOS`) stay volatile: a node that
+joins or restarts must never act on samples or commands from before it started.
 """
 
 from __future__ import annotations
@@ -29,15 +40,25 @@ CLOCK = '/clock'  #: rosgraph_msgs/Clock, published by a lockstep plant
 #: Samples a per-sample writer or reader keeps (100 s at 1 kHz).
 SAMPLE_DEPTH = 100_000
 
-#: Every sample (lockstep publishers, all subscribers).
+#: Every sample: lockstep publishers, and the observers' subscriptions (a late-matched
+#: observer gets what the writer holds).
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SAMPLE_DEPTH,
                         reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: The observers' (monitor, recorder) subscriptions to the per-sample topics.
+OBSERVER_QOS = SAMPLE_QOS
+
+#: The loop's own subscriptions (controller, supervisor, plant): only samples and
+#: commands from after they joined.
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SAMPLE_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 
 #: Realtime publishers: never block the loop; keep the last second or so.
 REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: The supervisor's decisions: latched, the last ones kept for late joiners.
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,

@@ -2,7 +2,7 @@
 
 It stands where ``plant_sim`` stands: it publishes ``displacements``
 (dr_interfaces/DisplacementSample, REALTIME_QOS) and subscribes to ``actuation``
-(dr_interfaces/ActuationCommand, SAMPLE_QOS), but the samples come from a real-time
+(dr_interfaces/ActuationCommand, LOOP_QOS), but the samples come from a real-time
 target over UDP (:mod:`dr_plant_sim.protocol`) and each command goes back to it.
 
 * Every valid SamplePacket newer than the last one is published at once; its header
@@ -49,7 +49,7 @@ from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
 from dr_controller.node_runtime import request_exit, run
 from dr_controller.parameters import ParameterError
 from dr_controller.ros_parameters import check_update, declare_model
-from dr_controller.topics import ACTUATION, DISPLACEMENTS, REALTIME_QOS, SAMPLE_QOS
+from dr_controller.topics import ACTUATION, DISPLACEMENTS, LOOP_QOS, REALTIME_QOS
 from dr_controller.wire import WireError, decode_actuation, encode_displacement
 from rcl_interfaces.msg import (
     SetParametersResult,
@@ -117,7 +117,7 @@ class HardwareBridge(Node):
                                                 REALTIME_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self._subscription = self.create_subscription(
-            ActuationCommand, ACTUATION, self._on_command, SAMPLE_QOS, raw=True)
+            ActuationCommand, ACTUATION, self._on_command, LOOP_QOS, raw=True)
         self._graph_ready = config.expected_subscribers == 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None

@@ -29,6 +29,7 @@ from dr_controller.topics import (
     CLOCK,
     CLOCK_QOS,
     DISPLACEMENTS,
+    LOOP_QOS,
     REALTIME_QOS,
     SAMPLE_QOS,
     stamp_of_sample,
@@ -66,7 +67,7 @@ class PlantSimNode(Node):
         self._clock_publisher = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
         self._command_subscription = self.create_subscription(
             ActuationCommand, ACTUATION,
-            self._on_command_lockstep if lockstep else self._on_command_realtime, SAMPLE_QOS,
+            self._on_command_lockstep if lockstep else self._on_command_realtime, LOOP_QOS,
             raw=True)
         self._commands: dict[int, float] = {}
         self._started = False
