@@ -267,6 +267,54 @@ def test_rejected_update_names_the_field_and_changes_nothing(harness, update, fi
     assert_commands(h.commands, range(80), gain, delay, x_a_known)
 
 
+@pytest.mark.parametrize('invalid', [
+    {'delay': 1.5},            # above max_delay
+    {'gain': math.nan},
+    {'max_delay': 2.0},        # read-only
+    {'no_such_parameter': 1.0},
+])
+def test_a_set_that_disables_the_output_is_never_refused(harness, invalid) -> None:
+    """A safety stop must stop: the invalid rest is dropped, the disable applies."""
+    gain, delay = 120.0, 0.0043
+    h = harness(gain=gain, delay=delay)
+    h.feed(range(30), x_a_known, expect=30)
+    result = h.set_atomically(**{'gain': gain, **invalid}, enabled=False, pair_from_sample=40)
+    assert result.successful, result.reason
+    assert h.controller.get_parameter('enabled').value is False
+    assert (h.controller.get_parameter('gain').value,
+            h.controller.get_parameter('delay').value) == (gain, delay)
+    h.feed(range(30, 60), x_a_known, expect=60)
+    assert_commands(h.commands[:40], range(40), gain, delay, x_a_known)
+    assert all(c.u == 0.0 and not c.enabled for c in h.commands[40:]), h.commands[40:]
+
+
+def test_a_valid_set_with_enabled_false_is_applied_whole(harness) -> None:
+    h = harness(gain=120.0, delay=0.0043)
+    result = h.set_atomically(gain=80.0, delay=0.002, enabled=False)
+    assert result.successful, result.reason
+    assert (h.controller.get_parameter('gain').value,
+            h.controller.get_parameter('enabled').value) == (80.0, False)
+
+
+def test_a_safety_stop_reported_not_applied_disables_the_output_here(harness) -> None:
+    """The supervisor could not reach this node's parameter service; its status can."""
+    h = harness(gain=120.0, delay=0.0043)
+    h.feed(range(30), x_a_known, expect=30)
+    h.status.publish(AdaptationStatus(
+        sample=25, next_event_sample=400, event=AdaptationStatus.EVENT_MONITOR,
+        state=AdaptationStatus.SAFETY_STOP, enabled=True,
+        reason='safety stop: ...; NOT APPLIED (no answer)'))
+    assert h.spin_until(lambda: not h.controller.get_parameter('enabled').value)
+    assert h.controller.unapplied_stops == 1
+    h.feed(range(30, 60), x_a_known, expect=60)
+    assert all(c.u == 0.0 and not c.enabled for c in h.commands[30:])
+    # An applied stop (enabled false in the status) is no reason to act again.
+    h.status.publish(AdaptationStatus(sample=26, state=AdaptationStatus.SAFETY_STOP,
+                                      enabled=False, next_event_sample=-1))
+    h.spin_for(0.2)
+    assert h.controller.unapplied_stops == 1
+
+
 # ------------------------------------------------------------------ watchdog
 
 

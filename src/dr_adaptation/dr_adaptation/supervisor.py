@@ -610,7 +610,7 @@ class Supervisor:
             raise ValueError(msg)
         if decision.state is State.SAFETY_STOP:
             self._before = None
-            self._stop_pending = decision.reason
+            self._stop_pending = decision.reason.removesuffix(' (asked again)')
             self.next_event_sample = max(decision.sample + self._monitor_spacing(),
                                          not_before)
             return decision._replace(

@@ -11,7 +11,10 @@ at the samples it asks for, and:
   controller has accepted the pair, so a lockstep controller that waits for it knows
   the parameters it has are those of the decision), and a START status when it starts;
 * holds and reports it (state HOLDING) when the controller refuses a pair or does not
-  answer within ``service_timeout``;
+  answer within ``service_timeout``; a safety stop is never given up: it is reported
+  NOT APPLIED, logged as a loss of control, and asked for again at the next window
+  (the controller disables itself when it sees that status);
+* reaches the controller as ``controller_node`` relative to its own namespace;
 * starts over when the sample number goes back (a restarted plant);
 * serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
   of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
@@ -77,8 +80,11 @@ class SupervisorNode(Node):
         #: adaptation_status topic (and the bag). Bounded: a node may run for days.
         self.decisions: deque[Decision] = deque(maxlen=DECISIONS_KEPT)
         self._status = self.create_publisher(AdaptationStatus, ADAPTATION_STATUS, STATUS_QOS)
-        service = f'/{self.config.controller_node}/set_parameters_atomically'
+        # Relative: resolved in this node's namespace, as the controller's node name is
+        # (a graph started under -r __ns:=/rig1 reaches /rig1/dr_controller).
+        service = f'{self.config.controller_node}/set_parameters_atomically'
         self._client = self.create_client(SetParametersAtomically, service)
+        self.stops_not_applied = 0  #: safety stops the controller refused or left unanswered
         self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
@@ -221,6 +227,13 @@ class SupervisorNode(Node):
             self.get_logger().error(f'pair of sample {decision.sample} not applied ({why}); '
                                     'later decisions were already taken')
             return
+        if held.state is State.SAFETY_STOP:
+            self.stops_not_applied += 1
+            self.get_logger().error(
+                f'LOSS OF CONTROL: the safety stop of sample {decision.sample} was not '
+                f'applied by {self._client.srv_name} ({why}); the DR may still be on. '
+                f'Asking again at sample {held.next_event_sample} (the controller also '
+                'disables itself when it sees this status)')
         self.get_logger().error(format_decision(held))
         self._next_event = self.supervisor.next_event_sample  # a refused stop: asked again
         self._report(held, log=False)

@@ -14,6 +14,10 @@ A thin adapter around :class:`dr_controller.delay_law.DelayedFeedbackController`
 * ``gain``, ``delay``, ``enabled`` are ROS parameters, validated in the on-set callback
   (a rejected update changes nothing) and applied together at one sample boundary
   (``pair_from_sample``, or the next command);
+* a set of parameters that disables the output (``enabled = false``) is never refused:
+  if the rest of it is invalid, the rest is dropped (logged) and the disable applied;
+* a status of the supervisor that reports a safety stop NOT APPLIED (its request was
+  refused, unanswered or lost) disables the output here, at once, logged as an error;
 * a watchdog outputs zero when samples stop for ``watchdog_timeout`` seconds;
 * a sample number that goes back (a restarted plant) resets the delay buffer, so no
   stale sample is ever used.
@@ -65,6 +69,8 @@ class ControllerNode(Node):
         self.restarts = 0
         self.watchdog_trips = 0
         self.skipped_commands = 0
+        self.unapplied_stops = 0  #: safety stops this node applied itself (NOT APPLIED)
+        self._stopped_here = False  # until the output is enabled again by a parameter set
         self._held_x_a = 0.0
         self._newest: int | None = None
         self._next_command = 0
@@ -75,6 +81,7 @@ class ControllerNode(Node):
         self._horizon = -1 if self._sync else math.inf
         self._blocked_since: float | None = None
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
+        self.add_pre_set_parameters_callback(self._disabling_is_always_valid)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
@@ -88,6 +95,32 @@ class ControllerNode(Node):
             f'tau = {config.delay:g} s, {"lockstep" if config.lockstep else "realtime"}')
 
     # ---------------------------------------------------------------- parameters
+    def _disabling_is_always_valid(self, parameters: list[Parameter]) -> list[Parameter]:
+        """Pre-set: a set holding ``enabled = false`` is reduced to what can be applied.
+
+        Disabling the output is always safe, so it is never refused because of other
+        values in the same request (a safety stop must stop): if the whole set would be
+        refused, only ``enabled`` (and ``pair_from_sample``, when valid on its own) is
+        kept, and what was dropped is logged.
+        """
+        if not any(p.name == 'enabled' and p.value is False for p in parameters):
+            return parameters
+        declared = [p for p in parameters if self.has_parameter(p.name)
+                    and p.name not in READ_ONLY]
+        result, _ = check_update(self, ControllerConfig, declared)
+        if result.successful and len(declared) == len(parameters):
+            return parameters
+        kept = [p for p in parameters if p.name == 'enabled']
+        from_sample = [p for p in parameters if p.name == 'pair_from_sample']
+        if from_sample and check_update(self, ControllerConfig, kept + from_sample)[0].successful:
+            kept += from_sample
+        dropped = sorted({p.name for p in parameters} - {p.name for p in kept})
+        self.get_logger().warning(
+            f'a set that disables the output is never refused: applying enabled = false'
+            f'{" with pair_from_sample" if len(kept) > 1 else ""}, dropping '
+            f'{", ".join(dropped)} ({result.reason or "read-only or undeclared"})')
+        return kept
+
     def _check_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
         """On-set: validate the whole update; nothing changes if it is refused."""
         result, _ = check_update(self, ControllerConfig, parameters)
@@ -101,6 +134,8 @@ class ControllerNode(Node):
         gain = self.get_parameter('gain').value
         delay = self.get_parameter('delay').value
         enabled = self.get_parameter('enabled').value
+        if 'enabled' in names and enabled:
+            self._stopped_here = False
         # pair_from_sample belongs to the set it came with (a later set without it, e.g.
         # a user's `ros2 param set gain`, applies from the next sample).
         from_sample = (self.get_parameter('pair_from_sample').value
@@ -160,6 +195,9 @@ class ControllerNode(Node):
             self._horizon = -1  # wait for the (restarted) supervisor's status
 
     def _on_status(self, msg: AdaptationStatus) -> None:
+        if (msg.state == AdaptationStatus.SAFETY_STOP and msg.enabled
+                and self.get_parameter('enabled').value and not self._stopped_here):
+            self._disable_for_unapplied_stop(msg)
         if not self._sync:
             return
         horizon = int(msg.next_event_sample)
@@ -167,6 +205,19 @@ class ControllerNode(Node):
         self._end_hold()
         if self._newest is not None:
             self._send_ready_commands()
+
+    def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
+        """The supervisor stopped the DR but could not reach this node: stop it here."""
+        self.unapplied_stops += 1
+        self._stopped_here = True
+        self.get_logger().error(
+            f'the supervisor reports a safety stop NOT APPLIED at sample {msg.sample} '
+            f'({msg.reason}); disabling the output here')
+        result = self.set_parameters([Parameter('enabled', value=False)])[0]
+        if not result.successful:  # another on-set callback refused it: disable anyway
+            self.law.set_pair(self.law.gain, self.law.delay, enabled=False)
+            self.get_logger().error(f'the parameter enabled could not be set ({result.reason}); '
+                                    'the output is disabled all the same')
 
     def _end_hold(self) -> None:
         """A hold at the horizon is over: its time does not count for the watchdog."""

@@ -24,6 +24,11 @@ from .common import fail, output_dir
 from .report_text import write_results
 
 
+#: Exit code of a run that finished but did not control as configured (a pair never
+#: set, the DR never switched on, a safety stop not applied): summary.json says why.
+EXIT_CONTROL_FAILED = 5
+
+
 def _progress_printer():  # noqa: ANN202
     tty = sys.stdout.isatty()
     last = [0.0]
@@ -147,6 +152,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'dr-experiment: {result.monitor_gap}; the summary is made from the bag, '
               'which holds every sample, command and decision')
         record = whole
+    from ..verdict import control_failures, scheduled_dr_on_sample
+
+    failures = control_failures(record, scheduled_dr_on_sample(
+        scenario.supervisor, scenario.plant.n_samples))
     seconds = result.wall_time
     print(f'dr-experiment: {record.time.size} samples in {seconds:.2f} s of wall time '
           f'({record.time.size / seconds:.0f} samples/s, '
@@ -156,7 +165,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         'tool': 'dr-experiment', 'scenario': scenario.source, 'samples': int(record.time.size),
         'layout': 'in-process' if args.in_process else 'processes',
         'loop_wall_seconds': seconds, 'startup_seconds': result.startup_time,
-        'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id},
+        'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id,
+        'control_failures': failures},
         plots=not args.no_plots)
     if bag is not None:
         from . import report
@@ -164,6 +174,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'dr-experiment: bag {bag}; its report (dr-report):')
         report_argv = [str(bag), '--out', str(out / 'report')]
         report.main([*report_argv, '--no-plots'] if args.no_plots else report_argv)
+    if failures:
+        # The run finished, but it was not the control its scenario configured.
+        for failure in failures:
+            print(f'dr-experiment: FAILED: {failure}', file=sys.stderr)
+        return EXIT_CONTROL_FAILED
     return 0
 
 
