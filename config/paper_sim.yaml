@@ -37,6 +37,7 @@ plant_sim:
       command_timeout: 10.0   # [s] wall time to wait for a command before failing
       start_timeout: 60.0     # [s] wall time to wait for the other nodes at start
       expected_subscribers: 2 # dr_controller and adaptation_supervisor
+      wait_for_nodes: [dr_controller, adaptation_supervisor] # by name, in the plant's namespace
       clock_every: 10         # publish /clock every 10 samples
     exit_when_done: true
 

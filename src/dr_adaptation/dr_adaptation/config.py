@@ -6,7 +6,7 @@ from enum import Enum, StrEnum
 from typing import Annotated
 
 from dr_plant_sim.config import AbsorberConfig, Frozen, PrimaryConfig
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
@@ -91,6 +91,12 @@ class CorrectionConfig(Frozen):
     interval: NonNegative = 5.0
     #: Stop after this many applied steps (0 = no limit).
     max_steps: Annotated[int, Field(ge=0)] = 0
+
+    @field_validator('strategy', mode='before')
+    @classmethod
+    def _off_as_yaml_reads_it(cls, value: object) -> object:
+        # YAML 1.1 (PyYAML, and rcl's parser) reads an unquoted `off` as false.
+        return Strategy.OFF if value is False else value
 
 
 class ThresholdsConfig(Frozen):

@@ -272,6 +272,9 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
 
     from .monitor import ExperimentMonitor
 
+    from .runner import check_record_fits
+
+    check_record_fits(scenario)  # the monitor keeps every sample of the run
     if rig is not None:
         check_realtime(rig)
     out.mkdir(parents=True, exist_ok=True)

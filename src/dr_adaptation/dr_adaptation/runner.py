@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -26,7 +27,7 @@ from dr_plant_sim.batch import BatchSampledPlant
 from dr_plant_sim.sampled import SampledPlant
 from numpy.typing import NDArray
 
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .supervisor import Decision, Supervisor
 
 FloatArray = NDArray[np.float64]
@@ -48,6 +49,41 @@ class RunRecord(NamedTuple):
     decisions: list[Decision]
 
 
+#: Bytes a whole-run record keeps per sample (RunRecord's seven float64 arrays, and
+#: the monitor's flags), rounded up.
+RECORD_BYTES_PER_SAMPLE = 64
+
+
+def check_record_fits(scenario: Scenario, fraction: float = 0.5) -> None:
+    """Refuse, before allocating, a run whose whole record would not fit in memory.
+
+    The offline runner and the experiment's monitor keep every sample of the run
+    (:data:`RECORD_BYTES_PER_SAMPLE` each); more than ``fraction`` of this machine's
+    physical memory is refused with the longest ``plant_sim.duration`` that fits.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``plant_sim.duration``, the memory needed and the limit.
+    """
+    plant = scenario.plant
+    try:
+        memory = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+    except (ValueError, OSError):  # not on this platform: no check
+        return
+    budget = fraction * memory
+    needed = plant.n_samples * RECORD_BYTES_PER_SAMPLE
+    if needed > budget:
+        longest = budget / RECORD_BYTES_PER_SAMPLE / plant.sample_rate_hz
+        msg = (f'{scenario.source}: plant_sim.duration = {plant.duration:g} s at '
+               f'{plant.sample_rate_hz:g} Hz is {plant.n_samples:,} samples; the run\'s record '
+               f'needs {needed / 2**30:.1f} GiB, more than {fraction:.0%} of this machine\'s '
+               f'{memory / 2**30:.1f} GiB: plant_sim.duration must be at most {longest:.0f} s '
+               'here (run longer experiments in pieces, or on the rig with the recorder, '
+               'which streams)')
+        raise ScenarioError(msg)
+
+
 def run_scenario(scenario: Scenario, progress: Progress | None = None,
                  progress_every: int = 1000) -> RunRecord:
     """Run one scenario's schedule (passive, nominal DR, corrections) to its end.
@@ -59,6 +95,7 @@ def run_scenario(scenario: Scenario, progress: Progress | None = None,
     progress : callable, optional
         Called every ``progress_every`` samples with (sample, n_samples, last decision).
     """
+    check_record_fits(scenario)
     plant = SampledPlant(scenario.plant)
     controller = DelayedFeedbackController(
         scenario.controller.sample_rate_hz, scenario.controller.max_delay,

@@ -2,7 +2,8 @@
 
 A scenario is a YAML file in the form ``<node>: {ros__parameters: {...}}`` with the
 sections ``plant_sim``, ``dr_controller`` and ``adaptation_supervisor`` (a leading
-``/`` and the ``/**`` wildcard section are understood, as by ``--params-file``). The
+``/``, ``/**/NODE`` and the ``/**`` wildcard section are understood, as by
+``--params-file``; the node's own section overrides ``/**``). The
 same file is passed to the nodes with ``--ros-args --params-file`` and to the offline
 tools. It is validated once, here; every error names the dotted field and the range.
 """
@@ -59,9 +60,15 @@ def scenario_from_document(document: Mapping[str, Any], source: str = '<document
     if not isinstance(document, Mapping):
         msg = f'{source}: a scenario must be a mapping of node names to ros__parameters'
         raise ScenarioError(msg)
-    unknown = sorted(set(document) - {*NODES, *(f'/{n}' for n in NODES), '/**'})
+    known = {*NODES, *(f'/{n}' for n in NODES), *(f'/**/{n}' for n in NODES), '/**'}
+    unknown = sorted(set(document) - known)
     if unknown:
-        msg = f'{source}: unknown node section(s) {unknown}; expected {list(NODES)}'
+        msg = (f'{source}: unknown node section(s) {unknown}; expected {list(NODES)} '
+               '(also as /NODE or /**/NODE, and /** for every node)')
+        raise ScenarioError(msg)
+    if not document:
+        msg = (f'{source}: the scenario is empty: it needs at least one of the sections '
+               f'{list(NODES)} (an empty file would run every default without a word)')
         raise ScenarioError(msg)
     try:
         plant = validate(PlantSimConfig, node_parameters(document, PLANT_NODE),

@@ -10,17 +10,26 @@ background thread was seen to hang at shutdown and is not used.
 
 from __future__ import annotations
 
+import difflib
 import gc
 import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
-from .parameters import ParameterError
+from .parameters import ROS_STANDARD_PARAMETERS, ParameterError
+from .ros_parameters import unknown_overrides
+
+
+def _first_line(err: Exception) -> str:
+    """rcl's message without its C traceback (``, at ./src/...`` and after)."""
+    text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    return text.split(', at ')[0]
 
 
 def request_exit(node: Node, code: int = 0, message: str = '') -> None:
@@ -96,6 +105,64 @@ def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.
     return code
 
 
+class NodeSetupError(RuntimeError):
+    """A node cannot start with the arguments it was given (the message says why)."""
+
+
+def unknown_parameter_message(nodes: Sequence[Node]) -> str:
+    """One line per node that was given parameters no node declared; '' if none."""
+    known = [p for node in nodes for p in node._parameters]  # noqa: SLF001
+    lines = []
+    for name, keys in unknown_overrides(nodes).items():
+        hints = [f'{key} (did you mean {close[0]}?)' if close else key
+                 for key in keys for close in [difflib.get_close_matches(key, known, n=1)]]
+        lines.append(f'{name}: unknown parameter(s) {", ".join(hints)}')
+    return '\n'.join(lines)
+
+
+def _warn_unmatched_sections(nodes: Sequence[Node], args: Sequence[str]) -> None:
+    """A node in a namespace that got nothing from the parameter file says why."""
+    if '--params-file' not in args:
+        return
+    for node in nodes:
+        given = set(node._parameter_overrides) - set(ROS_STANDARD_PARAMETERS)  # noqa: SLF001
+        if node.get_namespace() != '/' and not given:
+            name = node.get_name()
+            node.get_logger().warning(
+                f'the parameter file has nothing for {node.get_fully_qualified_name()}: a '
+                f'section {name!r} matches only /{name}; name it /**/{name} (any namespace) '
+                f'or {node.get_fully_qualified_name()}. Running with the defaults.')
+
+
+def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None,
+                setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> list[Node]:
+    """``rclpy.init(args)`` and the nodes, or :class:`NodeSetupError` (rclpy shut down).
+
+    Refused, each with one line: arguments rcl cannot parse (a missing or unparsable
+    ``--params-file``), a node whose parameters fail its model (``setup_errors``), and
+    parameters no node of the process declares (a misspelled key would otherwise leave
+    its default in force, silently).
+    """
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:
+        raise NodeSetupError(_first_line(err)) from None
+    nodes: list[Node] = []
+    try:
+        for make in factories:
+            nodes.append(make())
+        message = unknown_parameter_message(nodes)
+        if message:
+            raise NodeSetupError(message)
+        _warn_unmatched_sections(nodes, sys.argv if args is None else args)
+    except (NodeSetupError, *setup_errors) as err:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+        raise NodeSetupError(str(err)) from None
+    return nodes
+
+
 def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
         args: Sequence[str] | None = None, executor: str | None = None,
         setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
@@ -110,19 +177,17 @@ def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
     ``executor`` None: the EventsExecutor, unless a node built says it needs the
     SingleThreadedExecutor (its ``required_executor`` attribute, from its parameters).
 
-    Exit codes: what a node asked for (:func:`request_exit`), 2 if building one raised
-    one of ``setup_errors`` (bad parameters, an unusable input), 130 on Ctrl-C.
+    Exit codes: what a node asked for (:func:`request_exit`), 2 if the nodes cannot
+    start (:func:`build_nodes`: bad arguments or parameters), 130 on Ctrl-C.
     """
     factories = [factory] if callable(factory) else list(factory)
-    rclpy.init(args=args)
-    nodes: list[Node] = []
     try:
-        try:
-            for make in factories:
-                nodes.append(make())
-        except setup_errors as err:
-            print(f'error: {err}', file=sys.stderr, flush=True)
-            return 2
+        nodes = build_nodes(factories, args, setup_errors)
+    except NodeSetupError as err:
+        for line in str(err).splitlines():
+            print(f'error: {line}', file=sys.stderr, flush=True)
+        return 2
+    try:
         if executor is None:
             needs = {getattr(node, 'required_executor', 'events') for node in nodes}
             executor = 'single' if 'single' in needs else 'events'

@@ -115,11 +115,13 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
 def section_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
     """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own).
 
-    A leading ``/`` and the ``/**`` wildcard section are understood, as by
-    ``--params-file``; the standard parameters every node has are left out.
+    A leading ``/``, the ``/**`` wildcard section and ``/**/NODE`` (the node in any
+    namespace) are understood, as by ``--params-file``; the more specific section
+    wins (``/**``, then ``/**/NODE``, then ``NODE``); the standard parameters every node
+    has are left out.
     """
     merged: dict[str, Any] = {}
-    for key in ('/**', node, f'/{node}'):
+    for key in ('/**', f'/**/{node}', node, f'/{node}'):
         section = document.get(key)
         if section is None:
             continue

@@ -39,7 +39,15 @@ _TYPE_WORDS = {ParameterType.PARAMETER_BOOL: 'a bool (true/false)',
                ParameterType.PARAMETER_INTEGER: 'an integer',
                ParameterType.PARAMETER_DOUBLE: 'a float (write 2.0, not 2)',
                ParameterType.PARAMETER_STRING: 'a string',
-               ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of floats'}
+               ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of floats',
+               ParameterType.PARAMETER_STRING_ARRAY: 'a list of strings'}
+
+
+def _kind(default: Any) -> int:
+    """The ROS parameter type of a field from its default (a list of str: strings)."""
+    if isinstance(default, list) and default and isinstance(default[0], str):
+        return ParameterType.PARAMETER_STRING_ARRAY
+    return _TYPES[type(default)]
 
 
 def _leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
@@ -83,6 +91,54 @@ def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool,
     return descriptor
 
 
+def _coerce_override(node: Node, name: str, kind: int, info: FieldInfo) -> None:
+    """Make an override from a parameter file fit the field as the offline tools do.
+
+    The tools read a scenario with PyYAML and validate it with the models, which take
+    ``2`` for a float and (``Strategy``) ``false`` for ``off``; rcl's parser types the
+    same values as an integer and a bool, which rclpy would refuse for a double or a
+    string parameter. So the node and the tools accept the same files: an integer
+    becomes a float where a float goes (lists too), and a bool becomes the word YAML
+    1.1 read it from (``off``/``on``) where a string goes and that word is allowed.
+    """
+    overrides = node._parameter_overrides  # noqa: SLF001 -- rclpy keeps them here
+    given = overrides.get(name)
+    if given is None:
+        return
+    value = given.value
+    if kind == ParameterType.PARAMETER_DOUBLE and given.type_ == Parameter.Type.INTEGER:
+        overrides[name] = Parameter(name, value=float(value))
+    elif (kind == ParameterType.PARAMETER_DOUBLE_ARRAY
+          and given.type_ == Parameter.Type.INTEGER_ARRAY):
+        overrides[name] = Parameter(name, value=[float(v) for v in value])
+    elif kind == ParameterType.PARAMETER_STRING and given.type_ == Parameter.Type.BOOL:
+        annotation = info.annotation
+        allowed = ({str(member.value) for member in annotation}
+                   if isinstance(annotation, type) and issubclass(annotation, enum.Enum)
+                   else set())
+        word = 'on' if value else 'off'
+        if word in allowed:
+            overrides[name] = Parameter(name, value=word)
+
+
+def unknown_overrides(nodes: Iterable[Node]) -> dict[str, list[str]]:
+    """Overrides (``--params-file``, ``-p``) that no node of ``nodes`` declared, by node.
+
+    In a process of several nodes a ``-p`` applies to all of them, so a name counts
+    as known when any node of the process declared it.
+    """
+    nodes = list(nodes)
+    declared: set[str] = set()
+    for node in nodes:
+        declared.update(node._parameters)  # noqa: SLF001
+    unknown: dict[str, list[str]] = {}
+    for node in nodes:
+        names = sorted(set(node._parameter_overrides) - declared)  # noqa: SLF001
+        if names:
+            unknown[node.get_name()] = names
+    return unknown
+
+
 def model_defaults(model: type[BaseModel]) -> dict[str, Any]:
     """Dotted parameter names of ``model`` and their defaults (JSON types)."""
     return flatten(model().model_dump(mode='json'))
@@ -104,10 +160,12 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
     defaults = model_defaults(model)
     for name, info in _leaves(model):
         default = defaults[name]
-        kind = _TYPES[type(default)]
+        kind = _kind(default)
+        _coerce_override(node, prefix + name, kind, info)
         descriptor = _descriptor(name, info, kind, name in frozen, info.description or '')
         try:
-            if kind == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            if kind in (ParameterType.PARAMETER_DOUBLE_ARRAY,
+                        ParameterType.PARAMETER_STRING_ARRAY):
                 descriptor.dynamic_typing = True  # an empty YAML list arrives unset
                 node.declare_parameter(prefix + name, default or None, descriptor)
             else:
@@ -133,7 +191,9 @@ def node_values(node: Node, model: type[BaseModel], prefix: str = '') -> dict[st
     defaults = model_defaults(model)
     for name, _ in _leaves(model):
         value = node.get_parameter(prefix + name).value
-        if isinstance(defaults[name], list):
+        if _kind(defaults[name]) == ParameterType.PARAMETER_STRING_ARRAY:
+            value = [] if value is None else [str(v) for v in value]
+        elif isinstance(defaults[name], list):
             value = [] if value is None else [float(v) for v in value]
         values[name] = value
     return values

@@ -136,6 +136,20 @@ class LockstepConfig(Frozen):
     start_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
     #: Start only when this many subscribers listen to ``displacements``.
     expected_subscribers: Annotated[int, Field(ge=1, le=100)] = 1
+    #: ... and these nodes run, by name, in this node's namespace (empty: wait for none).
+    #: A subscriber count alone is met by any listener (an echo of ``displacements``).
+    wait_for_nodes: list[str] = ['dr_controller', 'adaptation_supervisor']
+
+    @field_validator('wait_for_nodes')
+    @classmethod
+    def _node_names(cls, names: list[str]) -> list[str]:
+        for name in names:
+            if not (name and (name[0].isalpha() or name[0] == '_')
+                    and all(c.isalnum() or c == '_' for c in name)):
+                msg = (f'{name!r} is not a ROS node name (letters, digits and _, not '
+                       'starting with a digit; the namespace is this node\'s own)')
+                raise ValueError(msg)
+        return names
     #: Publish /clock every this many samples.
     clock_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
 

@@ -106,11 +106,31 @@ class PlantSimNode(Node):
         clock.clock.sec, clock.clock.nanosec = stamp_of_sample(sample, self.rate)
         self._clock_publisher.publish(clock)
 
+    def missing_nodes(self) -> list[str]:
+        """The ``lockstep.wait_for_nodes`` not (yet) running in this node's namespace."""
+        here = self.get_namespace()
+        running = {name for name, namespace in self.get_node_names_and_namespaces()
+                   if namespace == here}
+        return [name for name in self.config.lockstep.wait_for_nodes if name not in running]
+
     def _peers_ready(self) -> bool:
-        # Both directions matched: our samples reach the readers, their commands reach us.
-        return (self._publisher.get_subscription_count()
+        # The peers by name, and both directions matched: our samples reach the
+        # readers, their commands reach us.
+        return (not self.missing_nodes()
+                and self._publisher.get_subscription_count()
                 >= self.config.lockstep.expected_subscribers
                 and self._command_subscription.get_publisher_count() >= 1)
+
+    def _start_failure(self) -> str:
+        missing = self.missing_nodes()
+        where = self.get_namespace()
+        return (f'plant_sim: after {self.config.lockstep.start_timeout:g} s, '
+                + (f'no node {", ".join(missing)} in namespace {where}; ' if missing else '')
+                + f'{self._publisher.get_subscription_count()} of '
+                f'{self.config.lockstep.expected_subscribers} expected subscribers on '
+                f'{DISPLACEMENTS} and {self.count_publishers(ACTUATION)} publisher(s) on '
+                f'{ACTUATION}: are dr_controller and adaptation_supervisor running in this '
+                'ROS domain and namespace?')
 
     # ---------------------------------------------------------------- lockstep
     def _lockstep_watch(self) -> None:
@@ -123,12 +143,7 @@ class PlantSimNode(Node):
                 self.get_logger().info('peers matched: starting the lockstep run')
                 self._publish(self.plant.read())
             elif now - self._created > timeouts.start_timeout:
-                request_exit(self, EXIT_START_TIMEOUT, (
-                    f'plant_sim: after {timeouts.start_timeout:g} s, '
-                    f'{self._publisher.get_subscription_count()} of '
-                    f'{timeouts.expected_subscribers} expected subscribers on '
-                    f'{DISPLACEMENTS} and {self.count_publishers(ACTUATION)} publisher(s) on '
-                    f'{ACTUATION}: is dr_controller running in this ROS domain?'))
+                request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
             return
         if self._finished_at is not None:
             self._finish()
@@ -180,8 +195,7 @@ class PlantSimNode(Node):
             return
         if not self._peers_ready():
             if time.monotonic() - self._created > self.config.lockstep.start_timeout:
-                request_exit(self, EXIT_START_TIMEOUT,
-                             'plant_sim: no controller showed up; nothing to run')
+                request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
             return
         self._started = True
         self._t0 = time.monotonic()

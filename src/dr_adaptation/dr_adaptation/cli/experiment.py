@@ -85,8 +85,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         fail(f'--domain-id must be between 0 and 101 (got {args.domain_id})')
+    from ..runner import check_record_fits
+
     try:
         scenario = load_scenario(args.scenario, args.set)
+        check_record_fits(scenario)  # the monitor keeps the whole run
     except ScenarioError as err:
         fail(str(err))
     wanted = 'lockstep' if args.plant == 'sim' else 'realtime'

@@ -27,12 +27,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                         'strategy=single_step (repeatable)')
     parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
     args = parser.parse_args(argv)
+    from ..runner import check_record_fits, run_scenario
+
     try:
         scenario = load_scenario(args.scenario, args.set)
+        check_record_fits(scenario)
     except ScenarioError as err:
         fail(str(err))
     out = output_dir(args.out)
-    from ..runner import run_scenario
 
     started = time.perf_counter()
     record = run_scenario(scenario)
