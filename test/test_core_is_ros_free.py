@@ -16,7 +16,7 @@ CORE = [
     'dr_adaptation.streaming', 'dr_adaptation.study', 'dr_adaptation.study.config',
     'dr_adaptation.study.family', 'dr_adaptation.study.labels', 'dr_adaptation.study.outcome',
     'dr_adaptation.study.execute', 'dr_adaptation.study.outputs', 'dr_adaptation.study.figures',
-    'dr_adaptation.cli.study',
+    'dr_adaptation.cli.study', 'dr_adaptation.parameter_reference', 'dr_adaptation.verdict',
 ]
 
 BLOCKED = ['rclpy', 'rcl_interfaces', 'dr_interfaces', 'std_msgs', 'builtin_interfaces']
@@ -44,15 +44,17 @@ def test_core_modules_import_without_ros():
     assert result.stdout.startswith('ok')
 
 
-def test_readme_lists_every_scenario_parameter():
+def test_the_parameter_reference_is_generated_and_current():
+    """docs/parameters.md is what the models generate now, with a meaning for each."""
     from pathlib import Path
 
-    from dr_adaptation.config import SupervisorConfig
-    from dr_controller.config import ControllerConfig
-    from dr_controller.parameters import flatten
-    from dr_plant_sim.config import PlantSimConfig
+    from dr_adaptation.parameter_reference import SECTIONS, parameter_reference
+    from dr_controller.parameters import leaf_descriptions
 
-    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
-    for model in (PlantSimConfig, ControllerConfig, SupervisorConfig):
-        for name in flatten(model().model_dump(mode='json')):
-            assert f'| `{name}` |' in readme, f'{model.__name__}: {name} missing in README'
+    path = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
+    assert path.read_text(encoding='utf-8') == parameter_reference(), (
+        'docs/parameters.md is stale: .venv/bin/python -m dr_adaptation.parameter_reference '
+        '> docs/parameters.md')
+    for node, model, _ in SECTIONS:
+        missing = [name for name, text in leaf_descriptions(model).items() if not text]
+        assert not missing, f'{node}: no #: comment for {missing}'

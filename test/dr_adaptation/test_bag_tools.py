@@ -115,3 +115,13 @@ def test_parquet_needs_pyarrow(bags, tmp_path, capsys) -> None:  # noqa: ANN001
     else:
         assert export_cli.main([str(path), '--out', str(tmp_path), '--format', 'parquet']) == 0
         assert (tmp_path / 'displacements.parquet').is_file()
+
+
+def test_report_labels_tell_two_experiment_bags_apart() -> None:
+    from dr_adaptation.cli.report import default_labels
+
+    assert default_labels(['runs/a/bag', 'runs/b/bag']) == ['a', 'b']  # dr-experiment DIR/bag
+    assert default_labels(['x/run/bag', 'y/run/bag']) == ['x/run', 'y/run']
+    assert default_labels(['/tmp/recorded']) == ['recorded']
+    same = default_labels(['one', 'one'])
+    assert len(set(same)) == 2 and same[0].endswith('one (1)')

@@ -124,3 +124,27 @@ def test_bag_without_scenario_needs_one(recorded, tmp_path, capsys) -> None:  # 
     scenario = path / 'scenario.yaml'
     assert replay_cli.main([str(copy), '--out', str(tmp_path / 'out'),
                             '--scenario', str(scenario)]) == 0
+
+
+@pytest.mark.parametrize(('override', 'words'), [
+    ('plant_sim.primary.mass=3.0', 'the plant and the law that produced them'),
+    ('dr_controller.max_force=5.0', 'the plant and the law that produced them'),
+    ('adaptation_supervisor.service_timeout=2.0', 'concerns the node only'),
+])
+def test_an_override_the_replay_cannot_apply_is_refused(recorded, tmp_path, capsys,  # noqa: ANN001
+                                                        override, words) -> None:
+    path, _, _ = recorded
+    with pytest.raises(SystemExit) as exit_info:
+        replay_cli.main([str(path), '--out', str(tmp_path), '--set', override])
+    assert exit_info.value.code != 0
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / 'replay.json').exists()
+
+
+def test_an_override_to_the_value_in_force_is_refused(recorded, tmp_path, capsys) -> None:  # noqa: ANN001
+    path, scenario, _ = recorded
+    same = scenario.supervisor.schedule.correction_start_time
+    with pytest.raises(SystemExit):
+        replay_cli.main([str(path), '--out', str(tmp_path), '--set',
+                         f'adaptation_supervisor.schedule.correction_start_time={same!r}'])
+    assert 'changes nothing' in capsys.readouterr().err

@@ -315,6 +315,15 @@ def test_a_safety_stop_reported_not_applied_disables_the_output_here(harness) ->
     assert h.controller.unapplied_stops == 1
 
 
+def test_parameter_descriptors_say_meaning_unit_and_range(harness) -> None:
+    """What `ros2 param describe /dr_controller gain` shows."""
+    h = harness()
+    gain = h.controller.describe_parameter('gain')
+    assert '[N/m]' in gain.description and 'allowed: >= -1e+07 and <= 1e+07' in gain.description
+    timeout = h.controller.describe_parameter('watchdog_timeout')
+    assert '[s]' in timeout.description and timeout.read_only
+
+
 # ------------------------------------------------------------------ watchdog
 
 

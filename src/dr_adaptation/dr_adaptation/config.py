@@ -44,12 +44,21 @@ class NominalConfig(Frozen):
     The nominal primary is used only for the spectrum of (5), i.e. for T_c from (29).
     """
 
+    #: m^_a [kg]: nominal absorber mass, in the tuning (8), the single step (11) and (5).
     absorber_mass: Positive = 0.52
+    #: k^_a [N/m]: nominal coupling stiffness; in k^(0) = k^_a + k^_g (18) and the step (28).
     absorber_stiffness: NonNegative = 780.0
+    #: c^_a [N s/m]: nominal coupling damping; in c^(0) = c^_a + c^_g (18) and the step (28).
     absorber_damping: NonNegative = 1.3
+    #: k^_g [N/m]: nominal grounded stiffness of the absorber; in k^(0) and the single step (11).
     ground_stiffness: NonNegative = 45.0
+    #: c^_g [N s/m]: nominal grounded damping of the absorber; in c^(0) and the single step (11).
     ground_damping: NonNegative = 0.25
+    #: f^ [Hz]: nominal excitation frequency for (8), (22), (28) and the data windows;
+    #: 0 = detect it from the measurements (see detection).
     frequency_hz: Annotated[float, Field(ge=0.0, le=1.0e5, allow_inf_nan=False)] = 7.53
+    #: The nominal primary (mass, stiffness, damping, chain): only for the spectrum of (5),
+    #: i.e. T_c (29) and the switch-on check (safety.model_check).
     primary: PrimaryConfig = PrimaryConfig()
 
     @property
@@ -67,7 +76,9 @@ class NominalConfig(Frozen):
 class ScheduleConfig(Frozen):
     """When the nominal DR is switched on and when corrections start [s]."""
 
+    #: t [s] at which the nominal DR (8) is switched on (before it g = 0: a passive absorber).
     dr_on_time: NonNegative = 5.0
+    #: t [s] of the first correction attempt; then one every T_c (correction.interval).
     correction_start_time: NonNegative = 15.0
 
     @model_validator(mode='after')
@@ -84,12 +95,14 @@ class ScheduleConfig(Frozen):
 class CorrectionConfig(Frozen):
     """The correction strategy, its data window and the gap between steps."""
 
+    #: recursive: the correction (18)-(28); single_step: the Hosek-Olgac baseline (11), once;
+    #: off: the nominal DR only.
     strategy: Strategy = Strategy.RECURSIVE
     #: N_c: whole nominal periods per data window (eq. 22).
     cycles_per_window: Annotated[int, Field(ge=1, le=1000)] = 3
-    #: T_c [s]; 0 = from eq. (29) for the pair in force.
+    #: T_c [s], the time between correction attempts; 0 = from eq. (29) for the pair in force.
     interval: NonNegative = 5.0
-    #: Stop after this many applied steps (0 = no limit).
+    #: Stop after this many correction steps, undone ones included (0 = no limit).
     max_steps: Annotated[int, Field(ge=0)] = 0
 
     @field_validator('strategy', mode='before')
@@ -140,7 +153,8 @@ class SafetyConfig(Frozen):
     #: Do not switch the nominal DR on when the rightmost root of (5) on the nominal model
     #: (the hold's T/2 included) has a real part above -model_margin.
     model_check: bool = True
-    #: [1/s] the decay rate the nominal model must predict for a pair to be used.
+    #: [1/s] the decay rate the nominal model must predict for the nominal pair to be
+    #: switched on (model_check); corrected pairs are not checked.
     model_margin: NonNegative = 0.0
     #: Undo a step when the steady RMS(x_p) after it is above this factor times the RMS
     #: it was computed from (a step must shrink the residual, (19)); 0 = never.
@@ -157,12 +171,20 @@ class DetectionConfig(Frozen):
 class SupervisorConfig(Frozen):
     """All ``adaptation_supervisor`` parameters of a scenario."""
 
+    #: The nominal (hat) values the pair is tuned with (8); the nominal model of (5).
     nominal: NominalConfig = NominalConfig()
+    #: When the nominal DR is switched on and when corrections start.
     schedule: ScheduleConfig = ScheduleConfig()
+    #: The correction strategy, its data window N_c and the interval T_c.
     correction: CorrectionConfig = CorrectionConfig()
+    #: The checks (29)-(32) and the convergence test.
     thresholds: ThresholdsConfig = ThresholdsConfig()
+    #: The supervisory routine that stops a diverging loop (docs/supervisory-routine.md).
     safety: SafetyConfig = SafetyConfig()
+    #: Detection of the excitation frequency f^, used when nominal.frequency_hz is 0.
     detection: DetectionConfig = DetectionConfig()
+    #: f_s [Hz] of the displacement samples (sample k at t_k = k / f_s); the same in every
+    #: node of a scenario.
     sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
     #: Name of the controller node whose (gain, delay) the supervisor sets.
     controller_node: str = 'dr_controller'

@@ -93,16 +93,26 @@ DRAIN_MAX_S = 3.0
 class RecorderConfig(Frozen):
     """The recorder's parameters (all read-only: they are fixed for a bag)."""
 
+    #: Directory of the bag to create (required).
     bag_path: str = Field('', description='bag directory to create')
+    #: rosbag2 storage plugin: mcap or sqlite3.
     storage: str = Field('mcap', description='storage plugin: mcap or sqlite3')
+    #: Close the open split file (and rewrite metadata.yaml) once it holds this much data
+    #: or is this old in wall time [s]: what a SIGKILL can lose.
     flush_period: Annotated[float, Field(ge=0.01, le=1.0, allow_inf_nan=False)] = Field(
         0.5, description='close a split file after this much data (and wall time) [s]')
+    #: Replace an existing bag at bag_path (never another kind of directory).
     overwrite: bool = Field(False, description='replace an existing bag at bag_path')
+    #: Merge the split files into one on a clean close.
     merge: bool = Field(True, description='merge the split files into one on a clean close')
+    #: Scenario (parameter file) copied into the bag directory as scenario.yaml; empty: none.
     scenario_file: str = Field('', description='scenario (parameter file) to store beside '
                                'the bag')
+    #: Close the bag and exit after this much wall time without messages, counted from the
+    #: first one [s]; 0 = never.
     idle_timeout: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = Field(
         0.0, description='close and exit after this long without messages [s]; 0 = never')
+    #: Refuse to start with less free disk space than this at the bag [MiB].
     min_free_mb: float = Field(64.0, description='refuse to start with less free disk '
                                'space [MiB]')
 

@@ -9,11 +9,16 @@ message that names each dotted field, what is allowed, and what was given.
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable, Mapping
+import enum
+import functools
+import inspect
+import re
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
 
@@ -48,6 +53,82 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
             node = child
         node[leaf] = value
     return nested
+
+
+@functools.cache
+def field_comments(model: type[BaseModel]) -> dict[str, str]:
+    """The ``#:`` comment of each field of ``model``, by field name (its description).
+
+    A field is documented, as Sphinx reads it, by ``#:`` lines right above it or a
+    ``#:`` comment at the end of its line; a ``Field(description=...)`` wins. The text
+    is what ``ros2 param describe`` shows and what ``docs/parameters.md`` lists.
+    """
+    comments: dict[str, str] = {}
+    for klass in reversed(model.__mro__):
+        if not (isinstance(klass, type) and issubclass(klass, BaseModel)) or klass is BaseModel:
+            continue
+        try:
+            lines = inspect.getsource(klass).splitlines()
+        except (OSError, TypeError):
+            continue
+        pending: list[str] = []
+        for line in lines[1:]:
+            stripped = line.strip()
+            if stripped.startswith('#:'):
+                pending.append(stripped[2:].strip())
+                continue
+            match = _FIELD_LINE.match(line)
+            if match and match.group(1) in klass.model_fields:
+                inline = line.split('#:', 1)[1].strip() if '#:' in line else ''
+                text = ' '.join([*pending, inline]).strip()
+                if text:
+                    comments[match.group(1)] = text
+            if stripped:
+                pending = []
+    for name, info in model.model_fields.items():
+        if info.description:
+            comments[name] = info.description
+    return comments
+
+
+_FIELD_LINE = re.compile(r'^    (\w+)\s*:')
+
+
+def leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
+    """Every leaf field of a nested model: (dotted name, field info)."""
+    for name, info in model.model_fields.items():
+        annotation = info.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            yield from leaves(annotation, f'{prefix}{name}.')
+        else:
+            yield f'{prefix}{name}', info
+
+
+def leaf_descriptions(model: type[BaseModel], prefix: str = '') -> dict[str, str]:
+    """Dotted parameter name -> its ``#:`` comment (:func:`field_comments`), '' if none."""
+    described: dict[str, str] = {}
+    comments = field_comments(model)
+    for name, info in model.model_fields.items():
+        annotation = info.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            described.update(leaf_descriptions(annotation, f'{prefix}{name}.'))
+        else:
+            described[f'{prefix}{name}'] = comments.get(name, '')
+    return described
+
+
+def range_text(info: FieldInfo) -> str:
+    """The allowed range of a field as the model checks it, e.g. ``> 0 and <= 60``."""
+    annotation = info.annotation
+    if isinstance(annotation, type) and issubclass(annotation, enum.Enum):
+        return ' / '.join(str(member.value) for member in annotation)
+    words = []
+    for item in info.metadata:
+        for attribute, sign in (('gt', '>'), ('ge', '>='), ('lt', '<'), ('le', '<=')):
+            bound = getattr(item, attribute, None)
+            if bound is not None:
+                words.append(f'{sign} {bound:g}')
+    return ' and '.join(words) or 'any'
 
 
 def describe_validation_error(err: ValidationError, prefix: str = '') -> str:

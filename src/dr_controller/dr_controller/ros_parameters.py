@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from typing import Any, TypeVar
 
 import annotated_types
@@ -28,7 +28,15 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .parameters import ParameterError, flatten, unflatten, validate
+from .parameters import (
+    ParameterError,
+    flatten,
+    leaf_descriptions,
+    range_text,
+    unflatten,
+    validate,
+)
+from .parameters import leaves as _leaves
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
 
@@ -48,15 +56,6 @@ def _kind(default: Any) -> int:
     if isinstance(default, list) and default and isinstance(default[0], str):
         return ParameterType.PARAMETER_STRING_ARRAY
     return _TYPES[type(default)]
-
-
-def _leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
-    for name, info in model.model_fields.items():
-        annotation = info.annotation
-        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            yield from _leaves(annotation, f'{prefix}{name}.')
-        else:
-            yield f'{prefix}{name}', info
 
 
 def _bounds(info: FieldInfo) -> tuple[float, float]:
@@ -81,11 +80,12 @@ def _descriptor(name: str, info: FieldInfo, kind: int, read_only: bool,
         descriptor.floating_point_range = [FloatingPointRange(
             from_value=low if math.isfinite(low) else -1.0e300,
             to_value=high if math.isfinite(high) else 1.0e300, step=0.0)]
-        descriptor.description = 'range checked on set (bounds may be exclusive)'
+        descriptor.description = f'allowed: {range_text(info)}'
     elif kind == ParameterType.PARAMETER_INTEGER and (math.isfinite(low) or math.isfinite(high)):
         descriptor.integer_range = [IntegerRange(
             from_value=int(low) if math.isfinite(low) else -(2**63),
             to_value=int(high) if math.isfinite(high) else 2**63 - 1, step=1)]
+        descriptor.description = f'allowed: {range_text(info)}'
     if description:
         descriptor.description = f'{description}; {descriptor.description}'.rstrip('; ')
     return descriptor
@@ -158,11 +158,12 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
     """
     frozen = set(read_only)
     defaults = model_defaults(model)
+    descriptions = leaf_descriptions(model)
     for name, info in _leaves(model):
         default = defaults[name]
         kind = _kind(default)
         _coerce_override(node, prefix + name, kind, info)
-        descriptor = _descriptor(name, info, kind, name in frozen, info.description or '')
+        descriptor = _descriptor(name, info, kind, name in frozen, descriptions[name])
         try:
             if kind in (ParameterType.PARAMETER_DOUBLE_ARRAY,
                         ParameterType.PARAMETER_STRING_ARRAY):

@@ -125,22 +125,33 @@ def load_samples(path: str | Path) -> list[RecordedSample]:
 class BagPlayerConfig(Frozen):
     """The bag player's parameters (all read-only)."""
 
+    #: Directory of the rosbag2 bag to play (required).
     bag_path: str = Field('', description='bag directory to play')
+    #: lockstep: publish up to each supervisor event and wait for its decision; timed: with
+    #: the recorded timing (header stamps), scaled by rate.
     mode: str = Field('lockstep', description='lockstep (wait for the supervisor at its '
                       'events) or timed')
+    #: Timed mode: speed factor over the recorded timing (1 = original speed).
     rate: Annotated[float, Field(ge=1e-3, le=1e6, allow_inf_nan=False)] = Field(
         1.0, description='timed mode: speed factor over the recorded timing')
+    #: Publish /clock (the sample's header stamp) every this many samples [samples]; 0 = never.
     clock_every: Annotated[int, Field(ge=0, le=1_000_000)] = Field(
         10, description='publish /clock every this many samples (0 = never)')
+    #: Subscribers of displacements to wait for before the first sample.
     expected_subscribers: Annotated[int, Field(ge=0, le=1000)] = Field(
         1, description='subscribers of displacements to wait for before starting')
+    #: Also wait until this node (e.g. adaptation_supervisor) subscribes to displacements;
+    #: empty: do not wait for a name.
     wait_for_node: str = Field('', description='also wait until this node subscribes to '
                                'displacements (a killed process stays in the subscriber '
                                'count until its DDS lease ends)')
+    #: Wall time to wait for the subscribers (and, lockstep, the START status) [s].
     start_timeout: float = Field(60.0, description='wall time to wait for subscribers (and '
                                  'the START status) [s]')
+    #: Lockstep: wall time to wait for the supervisor's decision at an event [s].
     status_timeout: float = Field(10.0, description='lockstep: wall time to wait for a '
                                   'decision [s]')
+    #: Exit (code 0) after the last sample; an error exits in any case.
     exit_when_done: bool = Field(True, description='exit after the last sample')
 
 

@@ -38,8 +38,13 @@ class ChainConfig(Frozen):
     give the 2DOF plant.
     """
 
+    #: m_1 .. m_n [kg]: the extra primary masses, in order from the primary (Appendix B).
     masses: tuple[Positive, ...] = ()
+    #: Spring [N/m] joining each chain mass to the mass before it (the primary for the
+    #: first); one per mass.
     stiffnesses: tuple[NonNegative, ...] = ()
+    #: Damper [N s/m] joining each chain mass to the mass before it (the primary for the
+    #: first); one per mass.
     dampings: tuple[NonNegative, ...] = ()
 
     @model_validator(mode='after')
@@ -57,19 +62,28 @@ class ChainConfig(Frozen):
 class PrimaryConfig(Frozen):
     """The primary structure: m_p [kg], k_p [N/m] to ground, c_p [N s/m] to ground."""
 
+    #: m_p [kg]: mass of the primary structure (eq. 1b).
     mass: Positive = 2.0
+    #: k_p [N/m]: stiffness from the primary to ground (eq. 1b).
     stiffness: NonNegative = 8000.0
+    #: c_p [N s/m]: damping from the primary to ground (eq. 1b).
     damping: NonNegative = 4.0
+    #: Extra masses behind the primary (MDOF primary, Appendix B); empty lists: 2DOF.
     chain: ChainConfig = ChainConfig()
 
 
 class AbsorberConfig(Frozen):
     """The absorber: m_a, coupling k_a, c_a to the primary, grounded k_g, c_g (eq. 1a)."""
 
+    #: m_a [kg]: mass of the absorber (eq. 1a).
     mass: Positive = 0.5
+    #: k_a [N/m]: stiffness of the spring coupling the absorber to the primary (eq. 1a).
     stiffness: NonNegative = 800.0
+    #: c_a [N s/m]: damping of the damper coupling the absorber to the primary (eq. 1a).
     damping: NonNegative = 1.5
+    #: k_g [N/m]: grounded stiffness of the absorber (its bearings on the frame, eq. 1a).
     ground_stiffness: NonNegative = 50.0
+    #: c_g [N s/m]: grounded damping of the absorber (its bearings on the frame, eq. 1a).
     ground_damping: NonNegative = 0.3
 
     @property
@@ -90,8 +104,11 @@ class ExcitationConfig(Frozen):
     when the sweep rate is 0, else a linear sweep (physics reference Appendix A).
     """
 
+    #: Amplitude a [N] of the harmonic force f(t) = a sin(phi(t)) on the primary (eq. 1b).
     amplitude: Finite = 2.0
+    #: f_0 [Hz]: the real excitation frequency (at t = 0 when the frequency sweeps).
     frequency_hz: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 7.5
+    #: rho [Hz/s]: rate of a linear sweep, f(t) = f_0 + rho t (Appendix A); 0 = constant.
     sweep_rate_hz_per_s: Finite = 0.0
 
     def frequency_at(self, time_s: float) -> float:
@@ -112,8 +129,12 @@ class ActuatorConfig(Frozen):
     with ``u_cmd`` the zero-order-held command; ``max_force = 0`` means no limit.
     """
 
+    #: kappa_g: factor on the commanded force, g~ = kappa_g g (error (b)); 1 = exact.
     gain_scale: Positive = 1.0
+    #: tau_loop [s]: the realised force lags the zero-order-held command by this, so
+    #: tau~ = tau + tau_loop (error (b)); the hold itself adds about T/2 more.
     extra_delay: NonNegative = 0.0
+    #: The realised force is clipped to +-max_force [N] (after gain_scale); 0 = no limit.
     max_force: NonNegative = 0.0
 
 
@@ -123,7 +144,9 @@ class SensorConfig(Frozen):
     ``resolution = 0`` means no quantisation.
     """
 
+    #: Standard deviation [m] of the Gaussian noise added to each measured x_p and x_a.
     noise_std: NonNegative = 0.0
+    #: Quantisation step [m] of the measured x_p and x_a (after the noise); 0 = none.
     resolution: NonNegative = 0.0
 
 
@@ -136,8 +159,8 @@ class LockstepConfig(Frozen):
     start_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
     #: Start only when this many subscribers listen to ``displacements``.
     expected_subscribers: Annotated[int, Field(ge=1, le=100)] = 1
-    #: ... and these nodes run, by name, in this node's namespace (empty: wait for none).
-    #: A subscriber count alone is met by any listener (an echo of ``displacements``).
+    #: Start only when these nodes also run, by name, in this node's namespace (empty:
+    #: none); a subscriber count alone is met by any listener (an echo of displacements).
     wait_for_nodes: list[str] = ['dr_controller', 'adaptation_supervisor']
 
     @field_validator('wait_for_nodes')
@@ -150,7 +173,7 @@ class LockstepConfig(Frozen):
                        'starting with a digit; the namespace is this node\'s own)')
                 raise ValueError(msg)
         return names
-    #: Publish /clock every this many samples.
+    #: Publish /clock (the sample time) every this many samples [samples].
     clock_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
 
 
@@ -160,15 +183,27 @@ class PlantSimConfig(Frozen):
     ``mode``, ``lockstep`` and ``exit_when_done`` concern the node only.
     """
 
+    #: The real primary structure: m_p, k_p, c_p and the optional chain (eq. 1b).
     primary: PrimaryConfig = PrimaryConfig()
+    #: The real absorber: m_a, coupling k_a, c_a and grounded k_g, c_g (eq. 1a).
     absorber: AbsorberConfig = AbsorberConfig()
+    #: The harmonic excitation force f(t) on the primary.
     excitation: ExcitationConfig = ExcitationConfig()
+    #: How the actuator realises the commanded force u (error (b)).
     actuator: ActuatorConfig = ActuatorConfig()
+    #: Noise and quantisation of the displacement sensors.
     sensor: SensorConfig = SensorConfig()
+    #: f_s [Hz]: sample k is measured at t_k = k / f_s and its command held until t_{k+1};
+    #: the same in every node of a scenario.
     sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0
+    #: Simulated time of the run [s]: round(duration f_s) samples.
     duration: Positive = 50.0
+    #: Seed of the sensor noise (numpy.random.default_rng): same seed, same noise.
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    #: lockstep: the plant waits for the command answering each sample (deterministic);
+    #: realtime: a wall-clock loop at f_s applies the newest command it has.
     mode: Literal['lockstep', 'realtime'] = 'lockstep'
+    #: Start-up waits (both modes), the lockstep command timeout and the /clock rate.
     lockstep: LockstepConfig = LockstepConfig()
     #: The node exits after the last sample (lockstep) or after ``duration`` (realtime).
     exit_when_done: bool = True

@@ -14,9 +14,10 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
-from ..bag import BagError, contiguous_samples, read_run
+from ..bag import BagError, contiguous_samples, read_run, read_scenario
 from ..replay import DIVERGENCE_NOTE, ReplayResult, compare, decision_dict, replay_decisions
 from ..supervisor import Decision, EventKind
 from .common import fail, output_dir, write_json
@@ -67,6 +68,39 @@ def print_table(result: ReplayResult, show_all: bool) -> None:
         print(f'({folded} identical monitor events not shown; --all shows them)')
 
 
+#: Supervisor parameters of the node only (how it reaches the controller): the replay
+#: does not use them.
+NODE_ONLY = ('controller_node', 'service_timeout')
+
+
+def ineffective_overrides(bag: Path, scenario_path: str | None,
+                          overrides: Sequence[str]) -> list[str]:
+    """Why each of ``overrides`` cannot change the replay ('' entries left out).
+
+    The replay re-runs the supervisor on the recorded samples: the plant and the law
+    that produced them (``plant_sim.*``, ``dr_controller.*``) cannot change them, nor
+    can the node-only settings; an override that sets the value already in force
+    changes nothing either.
+    """
+    reasons = []
+    base, _ = read_scenario(bag, scenario_path, ())
+    for item in overrides:
+        node, _, rest = item.partition('.')
+        name = rest.partition('=')[0]
+        if node != 'adaptation_supervisor' or name in NODE_ONLY:
+            reasons.append(
+                f'--set {item}: the replay re-runs the supervisor on the recorded samples; '
+                + ('the plant and the law that produced them cannot be changed'
+                   if node != 'adaptation_supervisor' else
+                   f'{name} concerns the node only') + ' (use dr-simulate to try it)')
+            continue
+        if base is not None:
+            changed, _ = read_scenario(bag, scenario_path, [item])
+            if changed is not None and changed.supervisor == base.supervisor:
+                reasons.append(f'--set {item}: changes nothing (the scenario has that value)')
+    return reasons
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dr-replay``."""
     parser = argparse.ArgumentParser(prog='dr-replay', description=__doc__.splitlines()[0])
@@ -78,6 +112,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--all', action='store_true', help='show every event in the table')
     args = parser.parse_args(argv)
     try:
+        reasons = ineffective_overrides(Path(args.bag), args.scenario, args.set)
+        if reasons:
+            fail('; '.join(reasons))
         run = read_run(args.bag, scenario_path=args.scenario, overrides=args.set)
         usable = contiguous_samples(run)
     except BagError as err:

@@ -73,6 +73,19 @@ def _fmt(value: Any, spec: str) -> str:
     return format(value, spec)
 
 
+def default_labels(bags: Sequence[str]) -> list[str]:
+    """A distinct name per bag from its path: ``runs/a/bag`` is ``a`` (dr-experiment's
+    layout, DIR/bag), else the directory's name; more of the path where two coincide."""
+    paths = [Path(bag).resolve() for bag in bags]
+    parts = [[part for part in (p.parts[:-1] if p.name == 'bag' else p.parts) if part != '/']
+             for p in paths]
+    for depth in range(1, max(len(x) for x in parts) + 1):
+        labels = ['/'.join(x[-depth:]) for x in parts]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [f'{label} ({i + 1})' for i, label in enumerate(labels)]
+
+
 def markdown(labels: Sequence[str], tables: Sequence[dict[str, Any]],
              summaries: Sequence[dict[str, Any]]) -> str:
     """The summary tables as Markdown, one section per run."""
@@ -151,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if len(args.bags) > 2:
         fail(f'dr-report takes one or two bags (got {len(args.bags)})')
-    labels = args.labels or [Path(b).name for b in args.bags]
+    labels = args.labels or default_labels(args.bags)
     if len(labels) != len(args.bags):
         fail(f'--labels needs one name per bag ({len(args.bags)})')
     runs: list[tuple[BagRun, int]] = []
