@@ -471,17 +471,17 @@ def test_plant_restarted_controller_resets_its_buffer(plant_restarted) -> None:
     # The commands of the new run start at sample 0 (the old run's watchdog zero aside).
     commands = [c for c in run.commands if c.sample < 7000]
     assert [c.sample for c in commands[:1000]] == list(range(1000))
-    # A fresh offline run with the pair in force from the start (the controller keeps
-    # it over the restart) gives the same first commands: none uses a stale sample.
+    # A new experiment: the controller goes back to the scenario's start pair (g = 0
+    # until the DR is switched on), so a fresh offline run of the scenario gives the
+    # same first commands and samples: none uses a stale sample or the old pair.
     gain, delay = dr_on_pair(run.statuses)
-    fresh = run_scenario(scenario_of(run.params, [f'dr_controller.gain={gain!r}',
-                                                  f'dr_controller.delay={delay!r}']))
-    assert fresh.gain[0] == gain
-    n = math.floor(delay * 1000.0)
-    assert all(c.u == 0.0 for c in commands[:n]), 'x_a before the new sample 0 is 0'
+    assert gain != 0.0  # the first run had the nominal DR on
+    assert 'pair back to the start' in run.logs['dr_controller']
+    fresh = run_scenario(scenario_of(run.params, []))
+    assert fresh.gain[0] == 0.0
     np.testing.assert_allclose([c.u for c in commands[:1000]], fresh.u[:1000], rtol=1e-12,
                                atol=0.0)
-    assert {(c.gain, c.delay) for c in commands[:1000]} == {(gain, delay)}
+    assert {(c.gain, c.delay) for c in commands[:1000]} == {(0.0, 0.0)}
     samples = [s for s in run.samples if s.sample < 1000]
     np.testing.assert_allclose([s.x_a for s in samples], fresh.x_a[:1000], rtol=1e-12,
                                atol=0.0)

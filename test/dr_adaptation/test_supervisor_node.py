@@ -11,6 +11,7 @@ does, so the node sees exactly the samples the core supervisor saw offline.
 from __future__ import annotations
 
 import cmath
+import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -224,6 +225,36 @@ def test_start_status_then_a_restart_starts_over(graph, offline, tmp_path) -> No
     g.replay(record.x_p[:first + 1], record.x_a[:first + 1], start=1)
     assert g.spin_until(lambda: len(supervisor.decisions) == 2)
     assert all(same_decision(d, record.decisions[0]) for d in supervisor.decisions)
+
+
+def test_a_supervisor_started_mid_run_says_so_holds_and_stalls_nothing(
+        graph, offline, tmp_path) -> None:
+    """Restarted while the experiment runs: no decision from blind data, no stall."""
+    scenario, record = offline
+    g = graph(params_file(scenario, tmp_path / 'params.yaml', ['dr_controller.lockstep=true']))
+    controller = g.add(ControllerNode(context=g.context))
+    g.wait_for_subscribers(1)
+    # The run is past the supervisor's first event when it starts (its old instance
+    # died; the controller went on without it).
+    first = record.decisions[0].sample
+    controller._horizon = math.inf  # noqa: SLF001 -- as after its supervisor_timeout
+    for k in range(first + 300):
+        g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
+    assert g.spin_until(lambda: len(g.commands) >= first + 300)
+    supervisor = g.add(SupervisorNode(context=g.context))
+    assert g.spin_until(lambda: g.samples.get_subscription_count() >= 2)
+    for k in range(first + 300, first + 400):
+        g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
+    assert g.spin_until(lambda: any('joined a running experiment' in s.reason
+                                    for s in g.statuses))
+    late = next(s for s in g.statuses if 'joined a running experiment' in s.reason)
+    assert (late.state, late.next_event_sample) == (State.HOLDING, -1)
+    # The controller did not hold for the start status's past event: every command
+    # arrived without waiting for its supervisor_timeout (3 s).
+    began = time.monotonic()
+    assert g.spin_until(lambda: len(g.commands) >= first + 400, timeout=2.0)
+    assert time.monotonic() - began < 2.0
+    assert not supervisor.decisions
 
 
 # ------------------------------------------------------------------ refusals

@@ -385,18 +385,25 @@ def test_non_finite_x_p_rejects_the_sample(harness) -> None:
 # ------------------------------------------------------------------ restart
 
 
-def test_restart_resets_the_buffer_and_keeps_the_pair(harness) -> None:
-    gain, delay = 100.0, 0.0102  # 10.2 samples
+def test_restart_resets_the_buffer_and_the_pair_to_the_start(harness) -> None:
+    gain, delay = 100.0, 0.0102  # 10.2 samples: the configured start
+    later = (150.0, 0.0051)  # set during the first run (as a supervisor would)
 
     def second_run(j: int) -> float:
         return 0.0 if j < 0 else -2e-3 * math.cos(0.21 * j) + 3e-4
 
     h = harness(gain=gain, delay=delay)
-    h.feed(range(100), x_a_known, expect=100)
+    h.feed(range(50), x_a_known, expect=50)
+    assert h.set_atomically(gain=later[0], delay=later[1], pair_from_sample=50).successful
+    h.feed(range(50, 100), x_a_known, expect=100)
     h.feed(range(60), second_run, expect=160)
     assert h.controller.restarts == 1
-    assert_commands(h.commands[:100], range(100), gain, delay, x_a_known)
-    # The first 10 commands after the restart use zeros, not the first run's samples.
+    assert_commands(h.commands[:50], range(50), gain, delay, x_a_known)
+    assert_commands(h.commands[50:100], range(50, 100), *later, x_a_known)
+    # A new experiment: the start pair again (its parameters too), and the first 10
+    # commands after the restart use zeros, not the first run's samples.
+    assert (h.controller.get_parameter('gain').value,
+            h.controller.get_parameter('delay').value) == (gain, delay)
     assert all(c.u == 0.0 for c in h.commands[100:110])
     assert_commands(h.commands[100:], range(60), gain, delay, second_run)
 

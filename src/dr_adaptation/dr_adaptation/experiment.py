@@ -269,8 +269,11 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         scenario's duration).
     """
     import rclpy
+    from dr_controller.node_runtime import use_project_dds_profile
 
     from .monitor import ExperimentMonitor
+
+    use_project_dds_profile()  # this process's monitor, and the nodes it starts
 
     from .runner import check_record_fits
 

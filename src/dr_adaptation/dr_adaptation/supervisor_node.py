@@ -15,7 +15,8 @@ at the samples it asks for, and:
   NOT APPLIED, logged as a loss of control, and asked for again at the next window
   (the controller disables itself when it sees that status);
 * reaches the controller as ``controller_node`` relative to its own namespace;
-* starts over when the sample number goes back (a restarted plant);
+* starts over when the sample number goes back (a restarted plant); started while an
+  experiment runs (its first sample past its first event), it says so and holds;
 * serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
   of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
   time (29), so a user can check a pair before setting it.
@@ -135,6 +136,8 @@ class SupervisorNode(Node):
     def _on_sample(self, data: bytes) -> None:
         msg = decode_displacement(data)
         sample = msg.sample
+        if self._newest < 0 and sample > self._next_event >= 0:
+            self._joined_late(sample)
         if sample <= self._newest:
             self._queue.clear()
             self._in_flight = None
@@ -157,6 +160,24 @@ class SupervisorNode(Node):
         self._store(sample, msg.x_p, msg.x_a)
         if sample == self._next_event:
             self._decide(sample)
+
+    def _joined_late(self, sample: int) -> None:
+        """Started while an experiment runs: say so, and hold (never decide blind).
+
+        The pair in force and where the schedule is are unknown here (the data start at
+        ``sample``, past the first event), so no decision could be right: the node
+        reports HOLDING with no next event, and starts over when the plant restarts.
+        """
+        reason = (f'joined a running experiment at sample {sample}, past the first event of '
+                  f'the schedule (sample {self._next_event}): the pair in force and the '
+                  'schedule are unknown here, so no decisions until the plant restarts '
+                  '(holding)')
+        self._next_event = -1
+        self.supervisor.next_event_sample = -1
+        self.get_logger().warning(reason)
+        self._status.publish(start_status(
+            -1, State.HOLDING, reason, AdaptationStatus, k_hat=self.supervisor.k_hat,
+            c_hat=self.supervisor.c_hat, frequency_hz=self.supervisor.frequency_hz))
 
     def _store(self, sample: int, x_p: float, x_a: float) -> None:
         index = sample % self._size

@@ -19,8 +19,9 @@ A thin adapter around :class:`dr_controller.delay_law.DelayedFeedbackController`
 * a status of the supervisor that reports a safety stop NOT APPLIED (its request was
   refused, unanswered or lost) disables the output here, at once, logged as an error;
 * a watchdog outputs zero when samples stop for ``watchdog_timeout`` seconds;
-* a sample number that goes back (a restarted plant) resets the delay buffer, so no
-  stale sample is ever used.
+* a sample number that goes back (a restarted plant) is a new experiment: the delay
+  buffer is reset, so no stale sample is ever used, and the pair goes back to the
+  configured start (the restarted supervisor starts its schedule over).
 """
 
 from __future__ import annotations
@@ -182,12 +183,27 @@ class ControllerNode(Node):
             self._send(self.law.command(sample))
 
     def _restart(self, sample: int) -> None:
-        """The plant started again: forget every sample (never act on stale ones)."""
+        """The plant started again: a new experiment, from the configured start.
+
+        Every sample is forgotten (never act on stale ones), and the pair goes back to
+        the one this node started with (its parameter file's ``gain``, ``delay``,
+        ``enabled``), as the restarted supervisor starts its schedule over: the new run
+        is the experiment its scenario describes, not the old one's tail.
+        """
         self.restarts += 1
+        start = self.config
         self.get_logger().warning(
             f'sample {sample} after sample {self._newest}: the plant restarted; delay buffer '
-            f'reset, pair kept (g = {self.law.gain:g} N/m, tau = {self.law.delay:g} s)')
+            f'reset, pair back to the start (g = {start.gain:g} N/m, tau = {start.delay:g} s, '
+            f'enabled = {start.enabled}) from g = {self.law.gain:g} N/m, '
+            f'tau = {self.law.delay:g} s')
         self.law.reset()
+        result = self.set_parameters_atomically([
+            Parameter('gain', value=start.gain), Parameter('delay', value=start.delay),
+            Parameter('enabled', value=start.enabled), Parameter('pair_from_sample', value=-1)])
+        if not result.successful:  # an extra on-set callback refused it: apply it anyway
+            self.law.set_pair(start.gain, start.delay, enabled=start.enabled)
+        self._stopped_here = False
         self._newest = None
         self._next_command = sample
         self._held_x_a = 0.0
@@ -201,6 +217,14 @@ class ControllerNode(Node):
         if not self._sync:
             return
         horizon = int(msg.next_event_sample)
+        if 0 <= horizon < self._next_command - 1:
+            # A supervisor that (re)started while the run went on announces an event
+            # already past: it cannot decide there, so holding for it would only stall
+            # the loop until supervisor_timeout.
+            self.get_logger().warning(
+                f'the supervisor announces its next event at sample {horizon}, but commands '
+                f'up to {self._next_command - 1} are out: not holding for it')
+            return
         self._horizon = math.inf if horizon < 0 else horizon
         self._end_hold()
         if self._newest is not None:

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import difflib
 import gc
+import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, MutableMapping, Sequence
+from pathlib import Path
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -105,6 +107,23 @@ def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.
     return code
 
 
+#: The project's Fast DDS participant defaults (a 3 s lease: see the file).
+DDS_PROFILES = Path(__file__).with_name('fastdds_profiles.xml')
+
+
+def use_project_dds_profile(environ: MutableMapping[str, str] = os.environ) -> bool:
+    """Point Fast DDS at :data:`DDS_PROFILES` unless the user chose a profile or rmw.
+
+    Must run before ``rclpy.init``: it sets ``FASTRTPS_DEFAULT_PROFILES_FILE`` in
+    ``environ`` (and so for the processes started from here). Returns whether it did.
+    """
+    rmw = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    if not rmw.startswith('rmw_fastrtps') or 'FASTRTPS_DEFAULT_PROFILES_FILE' in environ:
+        return False
+    environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(DDS_PROFILES)
+    return True
+
+
 class NodeSetupError(RuntimeError):
     """A node cannot start with the arguments it was given (the message says why)."""
 
@@ -143,6 +162,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     parameters no node of the process declares (a misspelled key would otherwise leave
     its default in force, silently).
     """
+    use_project_dds_profile()
     try:
         rclpy.init(args=args)
     except RCLError as err:
