@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>dr_interfaces</exec_depend>
   <exec_depend>dr_plant_sim</exec_depend>
   <exec_depend>dr_controller</exec_depend>

@@ -485,3 +485,50 @@ def test_a_refused_safety_stop_is_asked_again_until_it_is_applied():
     assert again.next_event_sample == -1 and '(asked again)' in again.reason
     twice = sup.refuse(again, 'refused again')  # and again, for as long as it takes
     assert twice.next_event_sample == again.sample + 375
+
+
+# ---------------------------------------------------------------- manual overrides
+def test_a_manual_pair_pauses_adaptation_until_resumed() -> None:
+    sup = Supervisor(config())
+    before = drive(sup, 8000)
+    assert before[-1].gain != 0  # the nominal DR is on (5 s)
+    manual = sup.manual_pair(8000, 150.0, 0.05, True)
+    assert manual.state is State.MANUAL and not manual.pair_changed
+    assert (manual.gain, manual.delay, manual.enabled) == (150.0, 0.05, True)
+    assert manual.next_event_sample > 8000
+    # Well past the correction start (15 s) and several T_c: monitoring only, no step.
+    paused = drive(sup, 40_000, g=1.0)
+    assert paused and all(d.kind is EventKind.MONITOR and not d.pair_changed for d in paused)
+    assert all(d.state is State.MANUAL and d.gain == 150.0 for d in paused)
+    resumed = sup.resume(40_000)
+    expected = tuned_pair(0.52, sup.k_hat, sup.c_hat, F_HAT)
+    assert resumed.pair_changed and resumed.state is State.WAITING_STEADY_STATE
+    assert (resumed.gain, resumed.delay) == pytest.approx((expected.gain, expected.delay))
+    after = drive(sup, 45_000)  # one T_c (5 s) later: a step
+    assert any(d.kind is EventKind.CORRECTION and d.state is State.CORRECTING for d in after)
+
+
+def test_resume_only_when_paused() -> None:
+    sup = Supervisor(config())
+    drive(sup, 8000)
+    with pytest.raises(ValueError, match='not paused'):
+        sup.resume(8000)
+
+
+def test_a_manual_pair_whose_free_response_diverges_is_stopped() -> None:
+    """The safety routine judges the pair set by hand from its own change."""
+    sup = Supervisor(config())
+    drive_free(sup, 8000, mode(-0.5, amplitude=1e-5))
+    t_change = 8001 / FS
+    sup.manual_pair(8000, 150.0, 0.05, True)
+    growing = mode(0.8)
+    decisions = []
+    while 0 <= sup.next_event_sample <= 30_000:
+        k = sup.next_event_sample
+        x_p, x_a = window(sup, k, 1e-4, 1.0)
+        t = np.arange(k + 1 - x_p.size, k + 1) / FS
+        x_p = x_p + np.where(t >= t_change, growing(t, t_change), 0.0)
+        decisions.append(sup.on_event(k, x_p, x_a))
+    stop = decisions[-1]
+    assert stop.state is State.SAFETY_STOP and not stop.enabled and stop.pair_changed
+    assert 'free response grew' in stop.reason

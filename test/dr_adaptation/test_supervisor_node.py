@@ -327,3 +327,54 @@ def test_no_answer_from_the_controller_gives_a_holding_status(graph) -> None:
     assert 'no answer from dr_controller within 0.3 s' in held.reason, held.reason
     assert (held.gain, held.delay) == (0.0, 0.0)
     assert supervisor.decisions[-1].state is State.HOLDING
+
+
+# ------------------------------------------------------------------ manual overrides
+
+
+def test_a_pair_set_by_hand_pauses_adaptation_until_resumed(graph, offline, tmp_path) -> None:
+    """`ros2 param set /dr_controller gain 150.0`, then `ros2 service call .../resume`."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from std_srvs.srv import Trigger
+
+    scenario, record = offline
+    # A realtime controller: it answers each sample as this test publishes them.
+    g = graph(params_file(scenario, tmp_path / 'params.yaml', ['dr_controller.lockstep=false']))
+    supervisor = g.add(SupervisorNode(context=g.context))
+    controller = g.add(ControllerNode(context=g.context))
+    peer = g.nodes[0]
+    setter = peer.create_client(SetParameters, '/dr_controller/set_parameters')
+    resume = peer.create_client(Trigger, '/adaptation_supervisor/resume')
+    g.wait_for_subscribers(2)
+    assert g.spin_until(lambda: setter.service_is_ready() and resume.service_is_ready())
+    dr_on = next(d for d in record.decisions if d.pair_changed)
+    for k in range(dr_on.sample + 200):
+        g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
+    assert g.spin_until(lambda: controller.get_parameter('gain').value == dr_on.gain)
+    # By hand, as `ros2 param set` does it (no pair_from_sample).
+    request = SetParameters.Request(parameters=[ParameterMsg(name='gain', value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=150.0))])
+    future = setter.call_async(request)
+    assert g.spin_until(future.done) and future.result().results[0].successful
+    assert g.spin_until(lambda: any(s.state == State.MANUAL for s in g.statuses))
+    manual = next(s for s in g.statuses if s.state == State.MANUAL)
+    assert (manual.gain, manual.delay) == (150.0, dr_on.delay) and not manual.pair_changed
+    # Past the first correction (14999): the supervisor takes no step, sets no pair.
+    count = len(supervisor.decisions)
+    for k in range(dr_on.sample + 200, 16_500):
+        g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
+        if k % 500 == 0:  # in chunks, as a plant would (bursts above ~8,000 stalled here)
+            assert g.spin_until(lambda k=k: supervisor._newest == k), k  # noqa: SLF001
+    assert g.spin_until(lambda: supervisor._newest == 16_499), supervisor._newest  # noqa: SLF001
+    later = list(supervisor.decisions)[count:]
+    assert later and all(d.state is State.MANUAL and not d.pair_changed for d in later)
+    assert controller.get_parameter('gain').value == 150.0
+    # Resumed: the supervisor's own pair is set again (by its request, not MANUAL).
+    future = resume.call_async(Trigger.Request())
+    assert g.spin_until(future.done) and future.result().success, future.result()
+    assert g.spin_until(lambda: controller.get_parameter('gain').value == dr_on.gain)
+    assert g.spin_until(lambda: any(s.pair_changed and 'resumed' in s.reason
+                                    for s in g.statuses))
+    assert supervisor.supervisor.state is State.WAITING_STEADY_STATE

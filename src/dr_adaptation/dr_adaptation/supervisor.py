@@ -51,6 +51,7 @@ class State(IntEnum):
     SAFETY_STOP = 7  #: divergence detected, DR disabled
     OFF = 8  #: strategy ``off``: the nominal DR without corrections
     REVERTED = 9  #: the last step left a larger steady residual; its pair was undone
+    MANUAL = 10  #: a pair set by hand on the controller; adaptation paused until resumed
 
 
 class EventKind(str, Enum):
@@ -592,6 +593,92 @@ class Supervisor:
                             f'step {self.step + 1} undone: {why}; no more steps',
                             rms_p=rms_p, rms_a=rms_a, changed=True)
 
+    # ----------------------------------------------------------------- manual control
+    def manual_pair(self, sample: int, gain: float, delay: float, enabled: bool,
+                    who: str = 'by hand') -> Decision:
+        """Take note of a pair set on the controller by someone else, from ``sample + 1``.
+
+        Adaptation pauses (state MANUAL: no switch-on, no correction, no step undone)
+        until :meth:`resume`; the monitoring goes on, and the safety routine judges the
+        new pair from its own change (a free response that diverges stops the DR). The
+        next event stays where it was, or is one window on if there was none.
+
+        Returns
+        -------
+        Decision
+            State MANUAL, ``pair_changed`` False (the driver need not apply it: it is in
+            force already), the pair as set.
+        """
+        self._stop_pending = None
+        self._before = None
+        self._undo = None
+        self._dr_on_sample = None
+        self._correction_sample = None
+        self._growth.clear()
+        self.gain, self.delay, self.enabled = float(gain), float(delay), bool(enabled)
+        self._watch_from(sample)
+        reason = (f'pair set {who} on the controller (g = {self.gain:.6g} N/m, '
+                  f'tau = {self.delay * 1e3:.6g} ms, enabled = {self.enabled}): adaptation '
+                  'paused until resumed; the safety routine watches the new pair')
+        return self._asynchronous(sample, State.MANUAL, reason, changed=False)
+
+    def resume(self, sample: int) -> Decision:
+        """End a manual override at ``sample``: the supervisor's own pair again.
+
+        The pair tuned by (8) from the current k^, c^ (the one the corrections build on)
+        is applied from ``sample + 1``, and the corrections go on one T_c later.
+
+        Raises
+        ------
+        ValueError
+            If adaptation is not paused, or f^ is not known yet (no pair to go back to).
+        """
+        if self.state is not State.MANUAL:
+            msg = f'adaptation is not paused (state {self.state.name.lower()})'
+            raise ValueError(msg)
+        if math.isnan(self.frequency_hz):
+            msg = 'f^ is not known yet: no tuned pair to resume with'
+            raise ValueError(msg)
+        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
+                        self.step, self._taken, self._steps_done, self._reverts_in_a_row)
+        self.gain, self.delay = self._tuned()  # (8), (20)
+        self.enabled = True
+        self._growth.clear()
+        self._watch_from(sample)
+        if self.config.correction.strategy is Strategy.OFF or self._steps_done:
+            state = State.OFF if self.config.correction.strategy is Strategy.OFF else State.HOLDING
+        else:
+            state = State.WAITING_STEADY_STATE
+            self._correction_sample = sample + self._interval_samples()
+        return self._asynchronous(sample, state, 'adaptation resumed: the pair of k^, c^ '
+                                  '(8) again', changed=True)
+
+    def _watch_from(self, sample: int) -> None:
+        """The free response of a pair that some driver applies from ``sample + 1``."""
+        if (self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE
+                and not math.isnan(self.frequency_hz)):
+            if self._free is None:
+                safety = self.config.safety
+                self._free = FreeResponseMonitor(
+                    self.sample_rate_hz, self.frequency_hz, growth_factor=safety.growth_factor,
+                    min_periods=safety.growth_periods, floor=safety.free_response_floor,
+                    max_amplification=safety.max_amplification)
+                self._free.set_passive_peak(self._passive_peak)
+            self._restart_free_response(sample)
+
+    def _asynchronous(self, sample: int, state: State, reason: str, *,
+                      changed: bool) -> Decision:
+        """A decision between events (the schedule's next event is kept, if any)."""
+        following = self.next_event_sample
+        decision = self._finish(sample, EventKind.MONITOR, state, reason, rms_p=math.nan,
+                                rms_a=math.nan, changed=changed)
+        if following > sample and (self._correction_sample is None
+                                   or following <= self._correction_sample):
+            self.next_event_sample = following
+            decision = decision._replace(next_event_sample=following)
+        self._last_event = sample
+        return decision
+
     def refuse(self, decision: Decision, why: str, not_before: int = 0) -> Decision:
         """The driver could not apply ``decision``'s pair: hold the previous one.
 
@@ -608,6 +695,16 @@ class Supervisor:
                 or decision.sample != self._last_event):
             msg = 'refuse() takes the last decision, and only one that changed the pair'
             raise ValueError(msg)
+        if decision.state is not State.MANUAL and decision.reason.startswith(
+                'adaptation resumed'):
+            # A refused resume: still paused, with the pair set by hand.
+            self.gain, self.delay, self.enabled = self._before[:3]
+            self._before = None
+            self._correction_sample = None
+            self.state = State.MANUAL
+            return decision._replace(
+                state=State.MANUAL, reason=f'resume not applied ({why}); still paused',
+                gain=self.gain, delay=self.delay, enabled=self.enabled, pair_changed=False)
         if decision.state is State.SAFETY_STOP:
             self._before = None
             self._stop_pending = decision.reason.removesuffix(' (asked again)')

@@ -17,6 +17,10 @@ at the samples it asks for, and:
 * reaches the controller as ``controller_node`` relative to its own namespace;
 * starts over when the sample number goes back (a restarted plant); started while an
   experiment runs (its first sample past its first event), it says so and holds;
+* watches the controller's parameter events: a pair set there by hand (``ros2 param
+  set``, no ``pair_from_sample``) pauses adaptation, reported as MANUAL, while the
+  safety routine judges that pair; ``~/resume`` (``std_srvs/srv/Trigger``) sets the
+  supervisor's own pair again and goes on with the corrections;
 * serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
   of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
   time (29), so a user can check a pair before setting it.
@@ -36,9 +40,12 @@ from dr_controller.wire import decode_displacement
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from dr_interfaces.srv import EvaluatePair
 from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
+from rclpy.qos import qos_profile_parameter_events
+from std_srvs.srv import Trigger
 
 from .config import SupervisorConfig
 from .messages import decision_to_status, start_status
@@ -93,6 +100,13 @@ class SupervisorNode(Node):
                                  raw=True)
         wall_timer(self, 0.1, self._watch_request)
         self.create_service(EvaluatePair, '~/evaluate_pair', self._evaluate_pair)
+        # Manual overrides: the controller's own parameter events (a pair set by hand).
+        name = self.config.controller_node
+        here = self.get_namespace().rstrip('/')
+        self._controller_fqn = name if name.startswith('/') else f'{here}/{name}'
+        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
+                                 qos_profile_parameter_events)
+        self.create_service(Trigger, '~/resume', self._resume)
 
     def _start(self, reason: str = 'supervisor started') -> None:
         self.supervisor = Supervisor(self.config)
@@ -197,6 +211,49 @@ class SupervisorNode(Node):
         # (a lockstep controller takes its horizon from the newest status).
         self._queue.append(decision)
         self._send_next()
+
+    # ---------------------------------------------------------------- manual control
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        """A pair set on the controller by someone else: pause adaptation (MANUAL).
+
+        The supervisor's own sets (and the controller's own, a restart or a stop it
+        applies itself) always carry ``pair_from_sample``; a set without it that changes
+        ``gain``, ``delay`` or ``enabled`` was made by hand (``ros2 param set``).
+        """
+        if event.node != self._controller_fqn or self._newest < 0:
+            return
+        values = {p.name: p.value for p in (*event.new_parameters, *event.changed_parameters)}
+        if 'pair_from_sample' in values or not values.keys() & {'gain', 'delay', 'enabled'}:
+            return
+        sup = self.supervisor
+        gain = values['gain'].double_value if 'gain' in values else sup.gain
+        delay = values['delay'].double_value if 'delay' in values else sup.delay
+        enabled = values['enabled'].bool_value if 'enabled' in values else sup.enabled
+        if (gain, delay, enabled) == (sup.gain, sup.delay, sup.enabled):
+            return
+        # Decisions not yet applied are moot: the user took over (a request in flight
+        # may still land after this set: its answer is then ignored here).
+        self._queue.clear()
+        self._in_flight = None
+        decision = sup.manual_pair(self._newest, gain, delay, enabled)
+        self._next_event = decision.next_event_sample
+        self.get_logger().warning(format_decision(decision))
+        self._report(decision, log=False)
+
+    def _resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """``~/resume``: end a manual override; the supervisor's pair is set again."""
+        try:
+            decision = self.supervisor.resume(max(self._newest, 0))
+        except ValueError as err:
+            response.success, response.message = False, f'cannot resume: {err}'
+            return response
+        self._next_event = decision.next_event_sample
+        self._queue.append(decision)
+        self._send_next()
+        response.success = True
+        response.message = (f'resumed at sample {decision.sample}: g = {decision.gain:.6g} N/m, '
+                            f'tau = {decision.delay * 1e3:.6g} ms')
+        return response
 
     # ---------------------------------------------------------------- the controller
     def _send_next(self) -> None:

@@ -237,7 +237,9 @@ class ControllerNode(Node):
         self.get_logger().error(
             f'the supervisor reports a safety stop NOT APPLIED at sample {msg.sample} '
             f'({msg.reason}); disabling the output here')
-        result = self.set_parameters([Parameter('enabled', value=False)])[0]
+        # pair_from_sample marks the set as this node's own, not a manual override.
+        result = self.set_parameters_atomically([Parameter('enabled', value=False),
+                                                 Parameter('pair_from_sample', value=-1)])
         if not result.successful:  # another on-set callback refused it: disable anyway
             self.law.set_pair(self.law.gain, self.law.delay, enabled=False)
             self.get_logger().error(f'the parameter enabled could not be set ({result.reason}); '

@@ -12,6 +12,7 @@ uint8 CONVERGED=6              # the step became negligible; pair kept, still mo
 uint8 SAFETY_STOP=7            # divergence detected; the controller is disabled
 uint8 OFF=8                    # strategy off: the nominal DR without corrections
 uint8 REVERTED=9               # the last step left a larger residual: its pair undone
+uint8 MANUAL=10                # a pair set by hand on the controller: adaptation paused
 
 # Why the supervisor looked at the data (dr_adaptation.supervisor.EventKind).
 uint8 EVENT_MONITOR=0          # monitoring: safety routine and status, once a window
