@@ -1,4 +1,4 @@
-# The default scenario of the physics reference (shared/docs/dr-physics.md, Sec. 5),
+# The default scenario of the physics reference (docs/physics.md, section 5),
 # sampled at 1 kHz. A ROS 2 parameter file: pass it to every node with
 #   --ros-args --params-file config/paper_sim.yaml
 # and to the offline tools (dr-simulate, dr-design, dr-experiment). SI units.

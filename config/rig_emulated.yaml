@@ -1,5 +1,5 @@
 # The emulated rig: the default scenario of the physics reference
-# (shared/docs/dr-physics.md, Sec. 5) run in real time by dr-rig-emulator behind the
+# (docs/physics.md, section 5) run in real time by dr-rig-emulator behind the
 # hardware_bridge node, with the sensors of a real rig: 1e-6 m RMS noise and 0.5e-6 m
 # resolution on x_p and x_a. The noise floor makes the checks (31)-(32) matter: the
 # lower threshold (32) holds the pair once RMS(x_p) over a window is within a few noise

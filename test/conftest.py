@@ -17,8 +17,8 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
     """Give this test session its own ROS 2 graph.
 
     Sets, for the whole session and every process it starts, a ``ROS_DOMAIN_ID`` in
-    1..101 derived from the pid (two sessions running side by side do not see each
-    other's nodes) and localhost-only discovery.
+    1..101 where no other node was seen (two sessions running side by side do not see
+    each other's nodes) and localhost-only discovery.
 
     Yields
     ------
@@ -26,7 +26,7 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
         The variables set.
     """
     values = {
-        'ROS_DOMAIN_ID': str(1 + os.getpid() % _ROS_DOMAIN_IDS),
+        'ROS_DOMAIN_ID': str(_session_domain()),
         'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
     }
     with pytest.MonkeyPatch.context() as patch:
@@ -35,3 +35,27 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
         # An inherited static peer list would reach beyond localhost.
         patch.delenv('ROS_STATIC_PEERS', raising=False)
         yield values
+
+
+def _session_domain() -> int:
+    """A ROS domain where no other node is seen (probed), else one from the pid.
+
+    Two sessions on one machine would share a pid-derived domain about once in 101;
+    the probe (dr_adaptation.experiment.free_domain, localhost only) sees the other
+    session's nodes and moves on. Without rclpy (the ROS-free tests) the pid decides.
+    """
+    try:
+        from dr_adaptation.experiment import free_domain
+    except ImportError:
+        return 1 + os.getpid() % _ROS_DOMAIN_IDS
+    previous = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    try:
+        return free_domain()
+    except Exception:  # noqa: BLE001 -- no middleware here: the pid decides
+        return 1 + os.getpid() % _ROS_DOMAIN_IDS
+    finally:
+        if previous is None:
+            os.environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
+        else:
+            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = previous

@@ -1,6 +1,6 @@
 """The offline runner on the shipped scenarios: the release targets of the core.
 
-Reference values are the physics reference's (shared/docs/dr-physics.md, Sec. 5), an
+Reference values are the physics reference's (docs/physics.md, section 5), an
 independent computation; tolerances follow how many digits it gives.
 """
 

@@ -324,6 +324,19 @@ def test_parameter_descriptors_say_meaning_unit_and_range(harness) -> None:
     assert '[s]' in timeout.description and timeout.read_only
 
 
+@pytest.mark.parametrize('lockstep', [False, True], ids=['realtime', 'lockstep'])
+def test_no_command_past_the_last_sample(harness, lockstep) -> None:
+    """The look-ahead would answer samples that never come (72 of them in a 50 s run)."""
+    h = harness(gain=100.0, delay=0.0102, last_sample=49, lockstep=lockstep,
+                watchdog_timeout=0.2)
+    if lockstep:
+        h.publish_status(-1)  # no supervisor event: compute ahead freely
+    h.feed(range(50), x_a_known, expect=50)
+    h.spin_for(0.6)  # past the watchdog timeout: the run is over, not stalled
+    assert [c.sample for c in h.commands] == list(range(50))
+    assert h.controller.watchdog_trips == 0
+
+
 # ------------------------------------------------------------------ watchdog
 
 

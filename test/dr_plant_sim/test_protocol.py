@@ -54,7 +54,7 @@ def sealed(body: bytes) -> bytes:
 
 
 def sample_bytes(**fields: object) -> bytes:
-    """Lay out a SamplePacket by hand (the offsets of the README table)."""
+    """Lay out a SamplePacket by hand (the offsets of the table in docs/rig.md)."""
     values = {'magic': b'DRSP', 'version': PROTOCOL_VERSION, 'flags': 0, 'sequence': 7,
               'timestamp': 7_000_000, 'x_p': 1e-6, 'x_a': -2e-6, 'excitation': 0.5,
               'command': 6, 'u': 0.25}
@@ -87,7 +87,7 @@ def test_command_round_trip(packet: CommandPacket) -> None:
 
 
 def test_the_documented_layout_is_the_encoding() -> None:
-    """The README table (SAMPLE_LAYOUT / COMMAND_LAYOUT) against bytes built by hand."""
+    """The table in docs/rig.md (SAMPLE_LAYOUT / COMMAND_LAYOUT) against bytes built by hand."""
     packet = SamplePacket(7, 7_000_000, 1e-6, -2e-6, 0.5, SampleFlag(0), 6, 0.25)
     assert encode_sample(packet) == sample_bytes()
     assert encode_command(CommandPacket(7, 0.25, 3)) == command_bytes()

@@ -99,13 +99,15 @@ def experiment_document(scenario: Scenario, *, monitors: int = 1) -> dict[str, A
     """The parameter file the nodes get: the scenario plus the graph's own settings.
 
     The plant waits for its subscribers (controller, supervisor and ``monitors`` more),
-    exits when done; the controller runs in lockstep when the plant does.
+    exits when done; the controller runs in lockstep when the plant does, and sends no
+    command past the run's last sample.
     """
     lockstep = scenario.plant.mode == 'lockstep'
     return apply_overrides(scenario.document, [
         f'plant_sim.lockstep.expected_subscribers={2 + monitors}',
         'plant_sim.exit_when_done=true',
         f'dr_controller.lockstep={"true" if lockstep else "false"}',
+        f'dr_controller.last_sample={scenario.plant.n_samples - 1}',
     ])
 
 

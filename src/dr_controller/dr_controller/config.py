@@ -48,6 +48,10 @@ class ControllerConfig(BaseModel):
     #: Samples with |x_a| above this [m], or a non-finite x_p or x_a, are rejected; the
     #: last valid x_a is held in their place.
     max_abs_displacement: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
+    #: The run's last sample, when known (dr-experiment sets it from the plant's duration):
+    #: no command is sent for a later one (the look-ahead would otherwise answer samples
+    #: that never come); -1 = open-ended.
+    last_sample: Annotated[int, Field(ge=-1)] = -1
 
     @model_validator(mode='after')
     def _delay_fits_buffer(self) -> ControllerConfig:

@@ -53,7 +53,7 @@ from .topics import (
 
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',
-             'supervisor_timeout', 'max_abs_displacement')
+             'supervisor_timeout', 'max_abs_displacement', 'last_sample')
 
 
 class ControllerNode(Node):
@@ -81,6 +81,8 @@ class ControllerNode(Node):
         self._sync = config.lockstep
         self._horizon = -1 if self._sync else math.inf
         self._blocked_since: float | None = None
+        #: No command past the run's last sample (when known).
+        self._last_sample = math.inf if config.last_sample < 0 else config.last_sample
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
         self.add_pre_set_parameters_callback(self._disabling_is_always_valid)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -179,7 +181,7 @@ class ControllerNode(Node):
         self._newest = sample
         if self._sync:
             self._send_ready_commands()
-        elif sample >= self._next_command:
+        elif sample >= self._next_command and sample <= self._last_sample:
             self._send(self.law.command(sample))
 
     def _restart(self, sample: int) -> None:
@@ -252,7 +254,7 @@ class ControllerNode(Node):
         self._blocked_since = None
 
     def _send_ready_commands(self) -> None:
-        law, horizon = self.law, self._horizon
+        law, horizon = self.law, min(self._horizon, self._last_sample)
         k = self._next_command
         while k <= horizon and law.ready(k):
             try:
@@ -266,7 +268,7 @@ class ControllerNode(Node):
                     f'command for sample {k} skipped: {err} ({self.skipped_commands} '
                     'skipped; is the plant really in lockstep?)', throttle_duration_sec=1.0)
             k = self._next_command
-        if k > horizon and self._blocked_since is None:
+        if k > horizon and k <= self._last_sample and self._blocked_since is None:
             self._blocked_since = time.monotonic()
 
     def _send(self, command: Command) -> None:
@@ -286,6 +288,7 @@ class ControllerNode(Node):
         # sample (and samples also stop while this node holds at the horizon); a
         # lockstep plant has its own command timeout.
         if (self._newest is not None and not self._watchdog_tripped and not self._sync
+                and self._newest < self._last_sample
                 and now - self._last_sample_wall > config.watchdog_timeout):
             self._watchdog_tripped = True
             self.watchdog_trips += 1

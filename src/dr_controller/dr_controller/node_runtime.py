@@ -1,7 +1,7 @@
 """Running rclpy nodes: the executor choice and the Jazzy ``main()`` pattern.
 
 The EventsExecutor is several times faster than the SingleThreadedExecutor here
-(shared/docs/measured-limits.md). Nodes stop the spin by completing a future
+(measured on the 2-core machine: docs/results.md). Nodes stop the spin by completing a future
 (:func:`request_exit`), so the executor stays in its own loop between events
 (``spin_until_future_complete``) instead of returning to Python after every callback,
 as a ``spin_once`` loop would (that costs about 9 us an event); ``spin()`` in a

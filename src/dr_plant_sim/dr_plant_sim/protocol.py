@@ -9,7 +9,7 @@ ending with a CRC-32 (``zlib.crc32``) of every byte before it:
 * :class:`CommandPacket`, bridge -> target: the force answering sample k, an enable
   bit and a heartbeat counter (the target detects lost packets from its gaps).
 
-The byte layout is documented in the README ("Rig protocol"); :data:`SAMPLE_LAYOUT` and
+The byte layout is documented in docs/rig.md ("Rig protocol"); :data:`SAMPLE_LAYOUT` and
 :data:`COMMAND_LAYOUT` are that table in code (the tests check the two agree with the
 ``struct`` formats). :func:`decode_sample` / :func:`decode_command` raise
 :class:`ProtocolError` (a :class:`ValueError`) whose :attr:`~ProtocolError.reason` says

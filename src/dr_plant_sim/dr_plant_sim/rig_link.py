@@ -61,7 +61,7 @@ class HardwareBridgeConfig(BaseModel):
     #: that wakes the executor through a guard condition (guard), or an executor timer
     #: draining the non-blocking socket every poll_period (timer).
     io_mode: Literal['thread', 'guard', 'timer'] = Field(
-        'thread', description='thread | guard | timer: how the socket is read (see README)')
+        'thread', description='thread | guard | timer: how the socket is read (see docs/rig.md)')
     #: Timer period of io_mode timer [s].
     poll_period: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         0.0002, description='[s] timer period of io_mode timer')
