@@ -82,8 +82,6 @@ SUBSCRIPTIONS = {
     PARAMETER_EVENTS: (ParameterEvent, qos_profile_parameter_events),
     DIAGNOSTICS: (DiagnosticArray, QoSProfile(depth=10)),  # a rig's hardware_bridge
 }
-#: The recorder subscribes to displacements at the latest this long after it started [s].
-GATE_TIMEOUT_S = 10.0
 #: On SIGINT / SIGTERM, keep writing until no message came for this long [s]...
 DRAIN_QUIET_S = 0.2
 #: ...but at most this long [s].
@@ -157,15 +155,12 @@ class RecorderNode(Node):
         self._last_message_wall = time.monotonic()
         self._failed: str | None = None
         self._closed = False
-        # displacements last: a lockstep plant starts when its readers are matched, so
-        # the recorder subscribes to them only once the commands and statuses are
-        # matched as well (or after GATE_TIMEOUT_S, to record a graph without them).
+        # Observer QoS (transient local): what a writer sent before it matched this
+        # reader still arrives, so every topic is subscribed at once (the reader-first
+        # race, dr_controller.topics).
         self._recorded: dict[str, Any] = {}
         for graph in SUBSCRIPTIONS:
-            if graph != DISPLACEMENTS:
-                self._subscribe(graph)
-        self._gate_opened = time.monotonic() + GATE_TIMEOUT_S
-        self._gate = wall_timer(self, 0.02, self._subscribe_samples_when_matched)
+            self._subscribe(graph)
         period = min(0.05, self.flush_period / 4)
         wall_timer(self, period, self._on_timer)
         self.get_logger().info(
@@ -181,14 +176,6 @@ class RecorderNode(Node):
             lambda data, n=name, s=stamped, g=graph: self._on_message(  # type: ignore[misc]
                 n, s, g, data),
             qos, raw=True)
-
-    def _subscribe_samples_when_matched(self) -> None:
-        matched = all(self._recorded[graph].get_publisher_count() >= 1
-                      for graph in (ACTUATION, ADAPTATION_STATUS) if graph in self._recorded)
-        if not matched and time.monotonic() < self._gate_opened:
-            return
-        self._gate.cancel()
-        self._subscribe(DISPLACEMENTS)
 
     # ------------------------------------------------------------------ data
     def _on_message(self, name: str, stamped: bool, graph: str, data: bytes) -> None:
