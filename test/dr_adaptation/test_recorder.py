@@ -179,6 +179,22 @@ def test_round_trip_every_message_and_value(tmp_path: Path, processes) -> None: 
     assert out[:3] == [str(n)] * 3 and float(out[3]) == record.x_a[-1]
 
 
+def test_a_recorder_told_the_run_length_closes_when_it_has_the_whole_run(
+        tmp_path: Path, processes) -> None:  # noqa: ANN001
+    """expected_samples: no SIGINT needed; it exits by itself, with every sample in."""
+    path = tmp_path / 'bag'
+    recorder = start_recorder(path, 'expected_samples:=3000', 'quiet_after:=0.3')
+    processes.append(recorder)
+    publisher = start_publisher(3.0, recorder=recorder)  # unthrottled bursts
+    processes.append(publisher)
+    assert recorder.finish() == 0, recorder.stderr  # by itself
+    log = recorder.stderr + '\n'.join(recorder.seen)
+    assert 'every sample and command of the run (3000) recorded' in log, log
+    run = read_run(path)
+    assert run.counts['/displacements'] == run.counts['/actuation'] == 3000
+    assert contiguous_samples(run) == 3000
+
+
 def test_type_hashes_and_qos_are_what_rclpy_reports() -> None:
     from rcl_interfaces.msg import ParameterEvent
     from rclpy.node import Node

@@ -34,6 +34,10 @@ NODES = (('dr_controller', 'dr_controller'), ('dr_adaptation', 'adaptation_super
          ('dr_plant_sim', 'plant_sim'))
 
 
+#: [s] at most to wait, after the run, for the recorder to catch up and close its bag.
+RECORDER_CATCH_UP_S = 120.0
+
+
 class ExperimentError(RuntimeError):
     """The node graph did not complete the experiment (the message says where)."""
 
@@ -307,6 +311,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         nodes.append(monitor)
         recorder_parameters = {'bag_path': str(bag), 'overwrite': True,
                                'scenario_file': str(params)} if bag is not None else None
+        if recorder_parameters is not None and not in_process and rig is None:
+            # It closes the bag and exits once every sample and command is in (see the
+            # end of this function: no writer is stopped before).
+            recorder_parameters['expected_samples'] = scenario.plant.n_samples
         if in_process:
             if recorder_parameters is not None:
                 nodes.append(_in_process_recorder(context, recorder_parameters))
@@ -363,6 +371,14 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
               every_sample=rig is None, recording=bag is not None)
         record = monitor.record()
         gap = monitor.exit_request[1] if monitor.exit_request[0] == 0 else ''
+        if 'recorder' in processes:
+            # The recorder is the slowest reader (seen 4,500 samples behind under load):
+            # stop no writer before it has caught up, or what it had not yet received is
+            # lost with the writer. It exits by itself once it has the whole run.
+            try:
+                processes['recorder'].wait(timeout=RECORDER_CATCH_UP_S)
+            except subprocess.TimeoutExpired:
+                pass
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
                                 domain, logs, monitor_gap=gap)
     finally:

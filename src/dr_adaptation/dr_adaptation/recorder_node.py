@@ -24,7 +24,11 @@ Parameters: ``bag_path`` (required), ``storage`` (mcap | sqlite3), ``flush_perio
 [s of data, 0 < p <= 1], ``overwrite``, ``merge``, ``scenario_file`` (copied into the
 bag directory as ``scenario.yaml``), ``idle_timeout`` [s of wall time without messages,
 after the first one, before the recorder closes the bag and exits; 0 = never],
-``min_free_mb`` [refuse to start with less free disk].
+``min_free_mb`` [refuse to start with less free disk], ``expected_samples`` (the run's
+length, when known: the recorder closes the bag and exits once every sample and its
+command are in and ``quiet_after`` s passed without a message; dr-experiment waits for
+that before it stops any writer, so a recorder that fell behind under load still gets
+the whole run).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 from dr_controller.node_runtime import (
@@ -54,7 +59,7 @@ from dr_controller.topics import (
     OBSERVER_QOS,
     STATUS_QOS,
 )
-from dr_controller.wire import decode_displacement
+from dr_controller.wire import decode_actuation, decode_displacement
 from dr_plant_sim.config import Frozen
 from pydantic import Field
 from rcl_interfaces.msg import ParameterEvent
@@ -110,6 +115,15 @@ class RecorderConfig(Frozen):
     #: first one [s]; 0 = never.
     idle_timeout: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = Field(
         0.0, description='close and exit after this long without messages [s]; 0 = never')
+    #: The run's length in samples, when known (dr-experiment sets it): once every sample
+    #: 0 .. n - 1 and its command are in the bag and nothing came for quiet_after [s],
+    #: the recorder closes the bag and exits; 0 = unknown (record until stopped).
+    expected_samples: Annotated[int, Field(ge=0)] = Field(
+        0, description='close and exit once samples 0..n-1 and their commands are in; 0 = no')
+    #: With expected_samples: the wall time without messages, after the run is complete,
+    #: before the bag is closed (trailing statuses) [s].
+    quiet_after: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = Field(
+        0.5, description='with expected_samples: quiet time before closing [s]')
     #: Refuse to start with less free disk space than this at the bag [MiB].
     min_free_mb: float = Field(64.0, description='refuse to start with less free disk '
                                'space [MiB]')
@@ -129,6 +143,12 @@ class RecorderNode(Node):
         storage = config.storage
         self.flush_period = config.flush_period
         self.idle_timeout = config.idle_timeout
+        self.expected_samples = config.expected_samples
+        self.quiet_after = config.quiet_after
+        #: With expected_samples: which samples' commands are in the bag.
+        self._commanded = (np.zeros(config.expected_samples, dtype=bool)
+                           if config.expected_samples else None)
+        self._commands_in = 0
         scenario_file = config.scenario_file
         scenario_text = None
         if scenario_file:
@@ -192,6 +212,11 @@ class RecorderNode(Node):
             timestamp = self._newest
         if graph == DISPLACEMENTS:
             self._track_sample(decode_displacement(data).sample)
+        elif graph == ACTUATION and self._commanded is not None:
+            sample = decode_actuation(data).sample
+            if 0 <= sample < self._commanded.size and not self._commanded[sample]:
+                self._commanded[sample] = True
+                self._commands_in += 1
         writer = self.writer
         try:
             if writer.pending and writer.open_span(timestamp) >= self._flush_ns:
@@ -216,6 +241,14 @@ class RecorderNode(Node):
                 writer.split()
         except BagError as err:
             self._fail(str(err))
+        expected = self.expected_samples
+        if (expected and self._last_sample >= expected - 1 and not self._gaps
+                and self._first_sample == 0 and self._commands_in == expected
+                and time.monotonic() - self._last_message_wall > self.quiet_after):
+            self.close()
+            request_exit(self, 0, f'recorder: every sample and command of the run '
+                         f'({expected}) recorded; bag closed')
+            return
         if (self.idle_timeout > 0 and self._started_wall is not None
                 and time.monotonic() - self._last_message_wall > self.idle_timeout):
             self.close()

@@ -171,12 +171,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id,
         'control_failures': failures},
         plots=not args.no_plots)
+    bag_failure = ''
     if bag is not None:
+        from ..experiment import record_from_bag
         from . import report
+
+        if not result.monitor_gap and record_from_bag(bag, scenario.plant.n_samples) is None:
+            bag_failure = (f'the bag {bag} does not hold every sample and command of the run '
+                           '(see logs/recorder.log); the summary, made from the monitor, is whole')
 
         print(f'dr-experiment: bag {bag}; its report (dr-report):')
         report_argv = [str(bag), '--out', str(out / 'report')]
         report.main([*report_argv, '--no-plots'] if args.no_plots else report_argv)
+    if bag_failure:
+        print(f'dr-experiment: FAILED: {bag_failure}', file=sys.stderr)
+        return 1
     if failures:
         # The run finished, but it was not the control its scenario configured.
         for failure in failures:
