@@ -25,6 +25,7 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
     dict of str to str
         The variables set.
     """
+    _use_the_project_dds_profile()
     values = {
         'ROS_DOMAIN_ID': str(_session_domain()),
         'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
@@ -35,6 +36,15 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
         # An inherited static peer list would reach beyond localhost.
         patch.delenv('ROS_STATIC_PEERS', raising=False)
         yield values
+
+
+def _use_the_project_dds_profile() -> None:
+    """The nodes' Fast DDS profile for this session too (its in-process graphs)."""
+    try:
+        from dr_controller.node_runtime import use_project_dds_profile
+    except ImportError:  # no rclpy: the ROS-free tests
+        return
+    use_project_dds_profile()
 
 
 def _session_domain() -> int:

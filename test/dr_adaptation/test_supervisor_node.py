@@ -365,7 +365,7 @@ def test_a_pair_set_by_hand_pauses_adaptation_until_resumed(graph, offline, tmp_
     count = len(supervisor.decisions)
     for k in range(dr_on.sample + 200, 16_500):
         g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
-        if k % 500 == 0:  # in chunks, as a plant would (bursts above ~8,000 stalled here)
+        if k % 500 == 0:  # in chunks, as a plant would (a lockstep plant never bursts)
             assert g.spin_until(lambda k=k: supervisor._newest == k), k  # noqa: SLF001
     assert g.spin_until(lambda: supervisor._newest == 16_499), supervisor._newest  # noqa: SLF001
     later = list(supervisor.decisions)[count:]

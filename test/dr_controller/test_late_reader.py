@@ -112,3 +112,49 @@ def test_observer_profiles_get_every_message_even_when_the_reader_matched_first(
     """The fix: a transient-local writer and observer reader; nothing lost in any trial."""
     trials = run_until_reader_first(SAMPLE_QOS, OBSERVER_QOS)
     assert all(t.received == BURST for t in trials), trials
+
+
+def test_a_reader_far_behind_its_writer_still_gets_every_sample() -> None:
+    """Fast DDS keeps at most 5,000 untaken samples per reader by default; a reader that
+    fell further behind stalled for good (the recorder in bench_soak.py, at sample 42,100
+    of 50,000). The project's profile (dr_controller/fastdds_profiles.xml, which the test
+    session uses as the nodes do) gives readers room for the topics' whole history."""
+    import os
+
+    assert os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '').endswith(
+        'fastdds_profiles.xml')
+    burst = 9000
+    reader_context, writer_context = Context(), Context()
+    rclpy.init(context=reader_context)
+    rclpy.init(context=writer_context)
+    got: list[int] = []
+    stop = threading.Event()
+    try:
+        reader = rclpy.create_node('slow_reader', context=reader_context)
+
+        def slow(message: Int64) -> None:
+            got.append(message.data)
+            time.sleep(0.0002)  # at most 5,000 a second: the burst outruns it
+
+        reader.create_subscription(Int64, 'far_behind', slow, LOOP_QOS)
+        executor = SingleThreadedExecutor(context=reader_context)
+        executor.add_node(reader)
+        spinner = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.01)
+                                                   for _ in iter(stop.is_set, True)])
+        spinner.start()
+        writer = rclpy.create_node('fast_writer', context=writer_context)
+        publisher = writer.create_publisher(Int64, 'far_behind', SAMPLE_QOS)
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, 'no match'
+            time.sleep(0.01)
+        for i in range(burst):
+            publisher.publish(Int64(data=i))
+        deadline = time.monotonic() + 30.0
+        while len(got) < burst and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert got == list(range(burst)), f'{len(got)} of {burst}'
+    finally:
+        stop.set()
+        rclpy.try_shutdown(context=reader_context)
+        rclpy.try_shutdown(context=writer_context)
