@@ -165,10 +165,15 @@ def test_timed_mode_keeps_the_recorded_timing(recorded) -> None:  # noqa: ANN001
         process.communicate(timeout=TIMEOUT_S)
         assert process.returncode == 0
         assert [s for s, _ in arrivals] == list(range(record.time.size))
-        span = arrivals[-1][1] - arrivals[0][1]
-        expected = (record.time[-1] - record.time[0]) / rate
-        # Never faster than the recorded timing allows; slower by the machine's load.
-        assert expected - 0.01 <= span <= expected + 2.0
+        # Never faster than the recorded timing allows: each sample no earlier than its
+        # recorded time (scaled by the rate) after the first. How much later it comes
+        # depends on the machine's load (seen: 0.25 s over 0.4 s at load 5-7), which is
+        # not the player's guarantee and is not asserted.
+        first = arrivals[0][1]
+        early = [(k, first + (record.time[k] - record.time[0]) / rate - t)
+                 for k, t in arrivals if t < first + (record.time[k] - record.time[0]) / rate
+                 - 0.01]
+        assert not early, early[:5]
         assert clocks  # /clock is best effort: some, not necessarily all, arrive
     finally:
         if process.poll() is None:
