@@ -33,8 +33,9 @@ def _peer() -> None:
     from dr_controller.node_runtime import make_executor
     from dr_controller.topics import SAMPLE_QOS
     from dr_controller.wire import decode_displacement, encode_actuation
-    from dr_interfaces.msg import ActuationCommand, DisplacementSample
     from rclpy.executors import ExternalShutdownException
+
+    from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
     rclpy.init()
     node = rclpy.create_node('bench_peer')
@@ -64,8 +65,9 @@ def raw_round_trips(count: int) -> tuple[float, float]:
     from dr_controller.node_runtime import make_executor
     from dr_controller.topics import SAMPLE_QOS
     from dr_controller.wire import decode_actuation, encode_displacement
-    from dr_interfaces.msg import ActuationCommand, DisplacementSample
     from rclpy.task import Future
+
+    from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
     peer = subprocess.Popen([sys.executable, __file__, '--peer'])
     context = rclpy.context.Context()

@@ -105,7 +105,7 @@ def main() -> int:
                 loop = summary['run']['loop_wall_seconds']
                 startup = summary['run']['startup_seconds']
                 if without_run(summary) != baseline:
-                    verdict = 'summary.json differs from dr-simulate\'s'
+                    verdict = "summary.json differs from dr-simulate's"
                 else:
                     verdict = bag_matches(out / 'bag', offline)
             failures += bool(verdict)

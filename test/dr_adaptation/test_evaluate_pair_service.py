@@ -11,9 +11,10 @@ rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.spectrum import coupled_spectrum  # noqa: E402
 from dr_adaptation.supervisor_node import SupervisorNode  # noqa: E402
-from dr_interfaces.srv import EvaluatePair  # noqa: E402
 from dr_plant_sim.config import AbsorberConfig, PrimaryConfig  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+from dr_interfaces.srv import EvaluatePair  # noqa: E402
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'paper_sim.yaml'

@@ -15,10 +15,11 @@ from dr_controller.wire import (  # noqa: E402
     encode_actuation,
     encode_displacement,
 )
-from dr_interfaces.msg import ActuationCommand, DisplacementSample  # noqa: E402
 from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from dr_interfaces.msg import ActuationCommand, DisplacementSample  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -32,6 +32,7 @@ from .scenario import Scenario
 from .summary import summary_window, window_rms
 from .supervisor import Decision
 
+
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
 

@@ -76,8 +76,8 @@ def check_record_fits(scenario: Scenario, fraction: float = 0.5) -> None:
     if needed > budget:
         longest = budget / RECORD_BYTES_PER_SAMPLE / plant.sample_rate_hz
         msg = (f'{scenario.source}: plant_sim.duration = {plant.duration:g} s at '
-               f'{plant.sample_rate_hz:g} Hz is {plant.n_samples:,} samples; the run\'s record '
-               f'needs {needed / 2**30:.1f} GiB, more than {fraction:.0%} of this machine\'s '
+               f"{plant.sample_rate_hz:g} Hz is {plant.n_samples:,} samples; the run's record "
+               f"needs {needed / 2**30:.1f} GiB, more than {fraction:.0%} of this machine's "
                f'{memory / 2**30:.1f} GiB: plant_sim.duration must be at most {longest:.0f} s '
                'here (run longer experiments in pieces, or on the rig with the recorder, '
                'which streams)')

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from .config import SupervisorConfig
 from .correction import rms
-from .spectrum import coupled_spectrum, correction_interval, settling_time
+from .spectrum import correction_interval, coupled_spectrum, settling_time
 from .supervisor import Decision, EventKind, State
 from .tuning import tuned_pair
 

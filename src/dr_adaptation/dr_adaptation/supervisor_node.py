@@ -37,15 +37,15 @@ from dr_controller.node_runtime import run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
 from dr_controller.wire import decode_displacement
-from dr_interfaces.msg import AdaptationStatus, DisplacementSample
-from dr_interfaces.srv import EvaluatePair
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterEvent
-from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 from std_srvs.srv import Trigger
+
+from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+from dr_interfaces.srv import EvaluatePair
 
 from .config import SupervisorConfig
 from .messages import decision_to_status, start_status

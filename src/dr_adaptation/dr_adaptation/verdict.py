@@ -74,7 +74,7 @@ def control_failures(record: RunRecord, dr_on_sample: int | None) -> list[str]:
             still_on = bool(after.size) and bool(np.any(after[-min(after.size, 100):] != 0))
             failures.append(
                 f'loss of control: the safety stop at sample {decision.sample} was not '
-                'applied through the controller\'s parameters ('
+                "applied through the controller's parameters ("
                 + ('the output was still on at the end)' if still_on else
                    'the output was off at the end: the controller disabled itself)'))
             break

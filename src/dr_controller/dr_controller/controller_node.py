@@ -30,16 +30,15 @@ import math
 import time
 from collections.abc import Sequence
 
-from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+
 from .config import ControllerConfig
-from .delay_law import Command, DelayedFeedbackController, InvalidPairError
-from .delay_law import DelayBufferError
+from .delay_law import Command, DelayBufferError, DelayedFeedbackController, InvalidPairError
 from .node_runtime import run, wall_timer
-from .wire import decode_displacement, encode_actuation
 from .ros_parameters import check_update, declare_model
 from .topics import (
     ACTUATION,
@@ -50,6 +49,7 @@ from .topics import (
     STATUS_QOS,
     stamp_of_sample,
 )
+from .wire import decode_displacement, encode_actuation
 
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',

@@ -170,7 +170,7 @@ class LockstepConfig(Frozen):
             if not (name and (name[0].isalpha() or name[0] == '_')
                     and all(c.isalnum() or c == '_' for c in name)):
                 msg = (f'{name!r} is not a ROS node name (letters, digits and _, not '
-                       'starting with a digit; the namespace is this node\'s own)')
+                       "starting with a digit; the namespace is this node's own)")
                 raise ValueError(msg)
         return names
     #: Publish /clock (the sample time) every this many samples [samples].

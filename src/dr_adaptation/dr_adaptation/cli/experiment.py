@@ -23,7 +23,6 @@ from ..scenario import ScenarioError, load_scenario
 from .common import fail, output_dir
 from .report_text import write_results
 
-
 #: Exit code of a run that finished but did not control as configured (a pair never
 #: set, the DR never switched on, a safety stop not applied): summary.json says why.
 EXIT_CONTROL_FAILED = 5
