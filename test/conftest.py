@@ -38,7 +38,7 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
 
 
 def _session_domain() -> int:
-    """A ROS domain where no other node is seen (probed), else one from the pid.
+    """Pick a ROS domain where no other node is seen (probed), else one from the pid.
 
     Two sessions on one machine would share a pid-derived domain about once in 101;
     the probe (dr_adaptation.experiment.free_domain, localhost only) sees the other

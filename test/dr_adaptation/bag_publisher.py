@@ -48,7 +48,7 @@ OVERRIDES = ('adaptation_supervisor.schedule.dr_on_time=1.0',
 
 
 def scenario(duration: float):  # noqa: ANN201
-    """The test scenario, ``duration`` seconds long."""
+    """Load the test scenario, ``duration`` seconds long."""
     return load_scenario(CONFIG, [*OVERRIDES, f'plant_sim.duration={duration}'])
 
 

@@ -42,7 +42,7 @@ publisher = _load('bag_publisher')
 
 @pytest.fixture(scope='module')
 def offline():  # noqa: ANN201
-    """A 4 s run of the test scenario (a correction step included)."""
+    """Run the test scenario for 4 s (a correction step included)."""
     scenario = publisher.scenario(4.0)
     return scenario, run_scenario(scenario)
 

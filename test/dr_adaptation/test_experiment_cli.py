@@ -121,7 +121,7 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
 
 
 def _link_diagnostics(path: Path) -> list[dict[str, str]]:
-    """The key-value pairs of every recorded ``rig link`` diagnostic status."""
+    """Read the key-value pairs of every recorded ``rig link`` diagnostic status."""
     from dr_adaptation.bag import open_reader
 
     seconds = []

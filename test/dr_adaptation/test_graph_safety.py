@@ -48,7 +48,7 @@ OVERRIDES = ['plant_sim.actuator.gain_scale=1.6', 'plant_sim.duration=12.0',
 
 
 def refuse_every_disable(controller: ControllerNode) -> None:
-    """A controller that refuses any set with enabled = false (as an older one might)."""
+    """Make the controller refuse any set with enabled = false (as an older one might)."""
     def check(parameters: Any) -> SetParametersResult:
         if any(p.name == 'enabled' and p.value is False for p in parameters):
             return SetParametersResult(successful=False, reason='refused by the test')

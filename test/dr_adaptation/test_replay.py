@@ -33,7 +33,7 @@ publisher = _load('bag_publisher')
 
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):  # noqa: ANN001, ANN201
-    """An 8 s run with three correction steps, as a bag."""
+    """Record an 8 s run with three correction steps as a bag."""
     scenario = publisher.scenario(8.0)
     record = run_scenario(scenario)
     path = tmp_path_factory.mktemp('replay') / 'run'

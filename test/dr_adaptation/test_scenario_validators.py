@@ -1,5 +1,6 @@
-"""One validator for a scenario: the offline tools and the nodes accept and refuse the
-same files (issue 11, item 7).
+"""One validator for a scenario (issue 11, item 7).
+
+The offline tools and the nodes accept and refuse the same files.
 
 Each file goes through both paths: :func:`dr_adaptation.scenario.load_scenario` (what
 ``dr-simulate``, ``dr-experiment`` and the other tools call) and each node's start-up
@@ -79,7 +80,7 @@ def tool_path(path: Path) -> str | None:
 
 
 def node_path(path: Path, node: str) -> tuple[str | None, object]:
-    """The node's refusal (None if it starts) and its validated config if it started."""
+    """Start the node: its refusal (None if it starts) and its validated config if it did."""
     try:
         nodes = build_nodes([NODES[node]], ['--ros-args', '--params-file', str(path)])
     except NodeSetupError as err:

@@ -147,7 +147,7 @@ TOPICS: dict[str, TopicSpec] = {
 
 # --------------------------------------------------------------------------- types
 def interface_msg_dir() -> Path:
-    """The directory of ``dr_interfaces``' ``.msg`` files.
+    """Return the directory of ``dr_interfaces``' ``.msg`` files.
 
     Looked up in the ament prefixes (``AMENT_PREFIX_PATH``), the running interpreter's
     prefix (the venv ``scripts/setup.sh`` installs into) and the source tree, in that
@@ -191,7 +191,7 @@ _TIME_BE = struct.Struct('>iI')
 
 
 def leading_time_ns(data: bytes | memoryview) -> int:
-    """The time a CDR message starts with (a Header's stamp, Clock.clock) [ns].
+    """Return the time a CDR message starts with (a Header's stamp, Clock.clock) [ns].
 
     ``data`` is the serialized message, encapsulation header included; the first field
     is a ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec).
@@ -204,13 +204,13 @@ def leading_time_ns(data: bytes | memoryview) -> int:
 
 
 def stamp_ns(stamp: Any) -> int:
-    """A ``builtin_interfaces/Time`` (any object with sec, nanosec) in ns."""
+    """Convert a ``builtin_interfaces/Time`` (any object with sec, nanosec) to ns."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 # --------------------------------------------------------------------------- provenance
 def software_version() -> str:
-    """The package version, with ``git describe`` of the source tree when there is one."""
+    """Return the package version, with ``git describe`` of the source tree if there is one."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -266,7 +266,7 @@ def _rosbags_version() -> str:
 
 
 def _storage_writers() -> dict[str, Any]:
-    """The storage writers of rosbags (one file each), the rosbags version looked up once.
+    """Return rosbags' storage writers (one file each), the rosbags version looked up once.
 
     ``McapWriter`` looks the rosbags version up (importlib.metadata, ~8 ms) for every
     file; a recorder that closes a file every half second cannot afford that.
@@ -542,7 +542,7 @@ class BagWriter:
                 for topic, spec in self.topics.items()]
 
     def _file_metadata(self, file: _File) -> dict[str, Any]:
-        """The metadata a storage file embeds about itself (as rosbag2's MCAP plugin)."""
+        """Return the metadata a storage file embeds about itself (as rosbag2's MCAP plugin)."""
         info = file.info()
         return {'version': BAG_VERSION, 'storage_identifier': self.storage,
                 'duration': {'nanoseconds': max(0, info.end - info.start)},
@@ -726,7 +726,7 @@ class BagRun(NamedTuple):
 
 
 def find_topic(topics: Mapping[str, Any], name: str) -> str | None:
-    """The bag's topic for a graph name.
+    """Return the bag's topic for a graph name.
 
     ``displacements`` -> ``/displacements`` (or ``displacements``, or the one namespaced
     ``/ns/displacements``); None if there is none.
@@ -741,7 +741,7 @@ def find_topic(topics: Mapping[str, Any], name: str) -> str | None:
 
 
 def open_reader(path: str | Path) -> Any:
-    """An open rosbags ``AnyReader`` of a bag directory, errors translated to BagError."""
+    """Open a bag directory with rosbags' ``AnyReader``, errors translated to BagError."""
     from rosbags.highlevel import AnyReader, AnyReaderError
 
     bag = Path(path)
@@ -781,7 +781,7 @@ def _require(reader: Any, bag: Path, name: str, msgtype: str) -> Any:
 
 def read_scenario(bag: Path, scenario_path: str | Path | None = None,
                   overrides: Sequence[str] = ()) -> tuple[Scenario | None, str | None]:
-    """The scenario stored beside the bag (or ``scenario_path``), with overrides."""
+    """Read the scenario stored beside the bag (or ``scenario_path``), with overrides."""
     from .scenario import ScenarioError, apply_overrides, scenario_from_document
 
     source = Path(scenario_path) if scenario_path is not None else bag / SCENARIO_FILE

@@ -59,7 +59,7 @@ def measured_transfer(x_a: ArrayLike, x_p: ArrayLike, sample_rate_hz: float,
 def recursive_step(g_measured: complex, k_hat: float, c_hat: float,
                    coupling_stiffness: float, coupling_damping: float,
                    frequency_hz: float) -> StepResult:
-    """The main terms of the updating step (28) and the updates (18).
+    """Compute the main terms of the updating step (28) and the updates (18).
 
     dk = Re[(k^_a + j w^ c^_a) / G^],  dc = Im[(k^_a + j w^ c^_a) / G^] / w^.
 
@@ -91,7 +91,7 @@ def recursive_step(g_measured: complex, k_hat: float, c_hat: float,
 def single_step(g_measured: complex, gain: float, delay: float, absorber_mass: float,
                 ground_stiffness: float, ground_damping: float,
                 frequency_hz: float) -> StepResult:
-    """The Hosek-Olgac single-step identification (11) of k_a and c_a.
+    """Identify k_a and c_a in one step as Hosek and Olgac do (11).
 
     k_a + j w c_a = G^ (g e^{-j w tau} + m^_a w^2 - k^_g - j w c^_g) / (G^ - 1), with the
     pair (g, tau) in force; the returned totals are k_a + k^_g and c_a + c^_g, and dk, dc
@@ -120,7 +120,7 @@ def rms(signal: ArrayLike) -> float:
 
 def _last_two_cycles(signal: ArrayLike, period_samples: float,
                      caller: str) -> tuple[np.ndarray, np.ndarray]:
-    """The last ``ceil(period)`` samples and the same instants one period earlier.
+    """Return the last ``ceil(period)`` samples and the same instants one period earlier.
 
     The cycle before is read with linear interpolation, so a non-integer period in
     samples does not show up as a difference between the two.
@@ -138,7 +138,7 @@ def _last_two_cycles(signal: ArrayLike, period_samples: float,
 
 
 def cycle_mismatch(signal: ArrayLike, period_samples: float) -> float:
-    """The steady-state measure of (30): RMSE(last cycle, the cycle before) / their RMS.
+    """Compute the steady-state measure of (30): RMSE(last cycle, cycle before) / their RMS.
 
     This is the paper's waveform measure. Sensor noise adds to it: white noise of RMS
     sigma on a residual of RMS r gives about sqrt(2) sigma / r by itself, see

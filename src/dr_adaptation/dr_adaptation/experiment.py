@@ -96,7 +96,7 @@ def record_from_bag(bag: Path, n_samples: int) -> RunRecord | None:
 
 
 def experiment_document(scenario: Scenario, *, monitors: int = 1) -> dict[str, Any]:
-    """The parameter file the nodes get: the scenario plus the graph's own settings.
+    """Build the parameter file the nodes get: the scenario plus the graph's own settings.
 
     The plant waits for its subscribers (controller, supervisor and ``monitors`` more),
     exits when done; the controller runs in lockstep when the plant does, and sends no
@@ -181,7 +181,7 @@ def check_realtime(rig: RigSettings) -> None:
 
 
 def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
-    """A ROS domain in 1..101 where no other node is seen, for an isolated run.
+    """Find a ROS domain in 1..101 where no other node is seen, for an isolated run.
 
     A probe node listens ``listen`` seconds on each candidate (participants on
     localhost answer within milliseconds); candidates are drawn at random, so that
@@ -210,7 +210,7 @@ def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
 
 
 def _executable(package: str, name: str) -> str:
-    """The console script next to this interpreter, else the ament install's."""
+    """Return the console script next to this interpreter, else the ament install's."""
     beside = Path(sys.executable).with_name(name)
     if beside.exists():
         return str(beside)
@@ -428,7 +428,7 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
     plant_done_at: list[float] = []
 
     def check() -> None:
-        """Every 20 ms of wall time: is the run complete, or did something fail?"""
+        """Check every 20 ms of wall time whether the run is complete or something failed."""
         now = time.monotonic()
         request = exit_request(nodes[1:])  # the in-process plant is done (or failed)
         if request is not None and request[0] != 0:

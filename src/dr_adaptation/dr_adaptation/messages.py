@@ -21,7 +21,7 @@ EVENT_KINDS = {code: kind for kind, code in EVENT_CODES.items()}
 
 
 def decision_to_status(decision: Decision, sample_rate_hz: float, message_type: Any) -> Any:
-    """An ``AdaptationStatus`` (of ``message_type``) for one decision, stamped t_sample."""
+    """Build an ``AdaptationStatus`` (of ``message_type``) for one decision, stamped t_sample."""
     msg = message_type()
     msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(decision.sample,
                                                                      sample_rate_hz)
@@ -44,7 +44,7 @@ def decision_to_status(decision: Decision, sample_rate_hz: float, message_type: 
 
 def start_status(next_event_sample: int, state: State, reason: str, message_type: Any,
                  **fields: float) -> Any:
-    """The status a supervisor publishes when it (re)starts, before it used any data."""
+    """Build the status a supervisor publishes when it (re)starts, before it used any data."""
     msg = message_type()
     msg.state = int(state)
     msg.reason = reason
@@ -59,7 +59,7 @@ def start_status(next_event_sample: int, state: State, reason: str, message_type
 
 
 def status_to_decision(msg: Any, sample_rate_hz: float) -> Decision | None:
-    """The decision a status reports (None for a start status)."""
+    """Return the decision a status reports (None for a start status)."""
     if msg.event == EVENT_START:
         return None
     return Decision(

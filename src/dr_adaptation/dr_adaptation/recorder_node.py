@@ -231,7 +231,7 @@ class RecorderNode(Node):
 
     # ------------------------------------------------------------------ the end
     def summary(self) -> str:
-        """Counts per topic, the sample range and any gaps, and the recording rate."""
+        """Describe the counts per topic, the sample range and any gaps, and the recording rate."""
         counts = self.writer.counts
         total = sum(counts.values())
         elapsed = (self._last_message_wall - self._started_wall

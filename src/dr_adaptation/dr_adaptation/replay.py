@@ -46,7 +46,7 @@ def same_value(a: Any, b: Any) -> bool:
 
 
 def differing_fields(a: Decision, b: Decision) -> list[str]:
-    """The :data:`COMPARED` fields in which two decisions differ."""
+    """Return the :data:`COMPARED` fields in which two decisions differ."""
     return [name for name in COMPARED if not same_value(getattr(a, name), getattr(b, name))]
 
 
@@ -130,7 +130,7 @@ def compare(recorded: Sequence[Decision], replayed: Sequence[Decision], *,
 
 
 def decision_dict(decision: Decision) -> dict[str, Any]:
-    """A decision as JSON-ready values (NaN stays float NaN; write_json makes it null)."""
+    """Convert a decision to JSON-ready values (NaN stays float NaN; write_json makes it null)."""
     out: dict[str, Any] = {}
     for name in Decision._fields:
         value = getattr(decision, name)

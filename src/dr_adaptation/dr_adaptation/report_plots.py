@@ -61,7 +61,7 @@ def plot_overlay(path: Path, runs: Sequence[PlotRun]) -> Path:
 
 def _steps(decisions: Sequence[Decision], end: float, name: str) -> tuple[list[float],
                                                                           list[float]]:
-    """The value of a decision field in force over time (a step function)."""
+    """Return the value of a decision field in force over time (a step function)."""
     if not decisions:
         return [], []
     times = [0.0] + [d.time for d in decisions] + [end]

@@ -48,7 +48,7 @@ class Scenario(NamedTuple):
 
 
 def node_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
-    """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own)."""
+    """Return the nested ``ros__parameters`` of ``node`` (``/**`` first, then its own)."""
     try:
         return section_parameters(document, node)
     except ParameterError as err:

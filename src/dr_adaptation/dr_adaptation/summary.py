@@ -26,7 +26,7 @@ SUMMARY_CYCLES = 3
 
 
 def summary_window(sample_rate_hz: float, frequency_hz: float) -> int:
-    """Samples in the last SUMMARY_CYCLES cycles at ``frequency_hz`` (>= 1)."""
+    """Count the samples in the last SUMMARY_CYCLES cycles at ``frequency_hz`` (>= 1)."""
     return max(1, round(SUMMARY_CYCLES * sample_rate_hz / frequency_hz))
 
 
@@ -52,7 +52,7 @@ def nominal_pair(supervisor: SupervisorConfig, frequency_hz: float) -> tuple[flo
 
 
 def effective_pair(plant: PlantSimConfig, gain: float, delay: float) -> tuple[float, float]:
-    """The pair the actuator realises: (gain_scale g, tau + extra_delay + T/2).
+    """Return the pair the actuator realises: (gain_scale g, tau + extra_delay + T/2).
 
     T/2 is the delay of the zero-order hold (physics reference Sec. 3, error (b)).
     """

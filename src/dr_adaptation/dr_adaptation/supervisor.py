@@ -654,7 +654,7 @@ class Supervisor:
                                   '(8) again', changed=True)
 
     def _watch_from(self, sample: int) -> None:
-        """The free response of a pair that some driver applies from ``sample + 1``."""
+        """Watch the free response of a pair that some driver applies from ``sample + 1``."""
         if (self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE
                 and not math.isnan(self.frequency_hz)):
             if self._free is None:
@@ -668,7 +668,7 @@ class Supervisor:
 
     def _asynchronous(self, sample: int, state: State, reason: str, *,
                       changed: bool) -> Decision:
-        """A decision between events (the schedule's next event is kept, if any)."""
+        """Make a decision between events (the schedule's next event is kept, if any)."""
         following = self.next_event_sample
         decision = self._finish(sample, EventKind.MONITOR, state, reason, rms_p=math.nan,
                                 rms_a=math.nan, changed=changed)
@@ -680,7 +680,7 @@ class Supervisor:
         return decision
 
     def refuse(self, decision: Decision, why: str, not_before: int = 0) -> Decision:
-        """The driver could not apply ``decision``'s pair: hold the previous one.
+        """Hold the previous pair: the driver could not apply ``decision``'s pair.
 
         Restores the pair, the estimates and the step count from before the decision
         (the schedule goes on) and returns the decision to report instead: state

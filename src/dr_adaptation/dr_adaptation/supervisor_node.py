@@ -176,7 +176,7 @@ class SupervisorNode(Node):
             self._decide(sample)
 
     def _joined_late(self, sample: int) -> None:
-        """Started while an experiment runs: say so, and hold (never decide blind).
+        """Say so and hold when started while an experiment runs (never decide blind).
 
         The pair in force and where the schedule is are unknown here (the data start at
         ``sample``, past the first event), so no decision could be right: the node
@@ -214,7 +214,7 @@ class SupervisorNode(Node):
 
     # ---------------------------------------------------------------- manual control
     def _on_parameter_event(self, event: ParameterEvent) -> None:
-        """A pair set on the controller by someone else: pause adaptation (MANUAL).
+        """Pause adaptation (MANUAL) for a pair set on the controller by someone else.
 
         The supervisor's own sets (and the controller's own, a restart or a stop it
         applies itself) always carry ``pair_from_sample``; a set without it that changes

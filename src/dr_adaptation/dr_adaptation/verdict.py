@@ -18,7 +18,7 @@ from .supervisor import State
 
 
 def scheduled_dr_on_sample(supervisor: SupervisorConfig, n_samples: int) -> int | None:
-    """The sample of the supervisor's switch-on (``schedule.dr_on_time``), None if none.
+    """Return the sample of the supervisor's switch-on (``schedule.dr_on_time``) or None.
 
     As :class:`~dr_adaptation.supervisor.Supervisor` schedules it: the decision at
     sample round(t_on f_s) - 1 switches the DR on from the next sample.

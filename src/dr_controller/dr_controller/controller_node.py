@@ -185,7 +185,7 @@ class ControllerNode(Node):
             self._send(self.law.command(sample))
 
     def _restart(self, sample: int) -> None:
-        """The plant started again: a new experiment, from the configured start.
+        """Start a new experiment from the configured start: the plant started again.
 
         Every sample is forgotten (never act on stale ones), and the pair goes back to
         the one this node started with (its parameter file's ``gain``, ``delay``,
@@ -233,7 +233,7 @@ class ControllerNode(Node):
             self._send_ready_commands()
 
     def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
-        """The supervisor stopped the DR but could not reach this node: stop it here."""
+        """Stop the DR here: the supervisor stopped it but could not reach this node."""
         self.unapplied_stops += 1
         self._stopped_here = True
         self.get_logger().error(
@@ -248,7 +248,7 @@ class ControllerNode(Node):
                                     'the output is disabled all the same')
 
     def _end_hold(self) -> None:
-        """A hold at the horizon is over: its time does not count for the watchdog."""
+        """End a hold at the horizon: its time does not count for the watchdog."""
         if self._blocked_since is not None:
             self._last_sample_wall = max(self._last_sample_wall, time.monotonic())
         self._blocked_since = None

@@ -29,7 +29,7 @@ from .ros_parameters import unknown_overrides
 
 
 def _first_line(err: Exception) -> str:
-    """rcl's message without its C traceback (``, at ./src/...`` and after)."""
+    """Return rcl's message without its C traceback (``, at ./src/...`` and after)."""
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return text.split(', at ')[0]
 
@@ -48,7 +48,7 @@ def request_exit(node: Node, code: int = 0, message: str = '') -> None:
 
 
 def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
-    """The first exit request among ``nodes`` (None if none asked to stop)."""
+    """Return the first exit request among ``nodes`` (None if none asked to stop)."""
     for node in nodes:
         request = getattr(node, 'exit_request', None)
         if request is not None:
@@ -57,7 +57,7 @@ def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
 
 
 def watch_exit(nodes: Sequence[Node]) -> Future:
-    """A future that completes when one of ``nodes`` calls :func:`request_exit`."""
+    """Return a future that completes when one of ``nodes`` calls :func:`request_exit`."""
     future = Future()
     for node in nodes:
         node.exit_future = future  # type: ignore[attr-defined]
@@ -68,7 +68,7 @@ def watch_exit(nodes: Sequence[Node]) -> Future:
 
 
 def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa: ANN201
-    """A timer on the steady (wall) clock, whatever ``use_sim_time`` says.
+    """Create a timer on the steady (wall) clock, whatever ``use_sim_time`` says.
 
     Watchdogs and timeouts must keep running when simulated time stops: on the node's
     clock under ``use_sim_time`` they would wait for /clock, which stops with the loop.
@@ -77,7 +77,7 @@ def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201
-    """An executor by name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
+    """Make an executor by name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
 
@@ -140,7 +140,7 @@ def unknown_parameter_message(nodes: Sequence[Node]) -> str:
 
 
 def _warn_unmatched_sections(nodes: Sequence[Node], args: Sequence[str]) -> None:
-    """A node in a namespace that got nothing from the parameter file says why."""
+    """Warn for each node in a namespace that got nothing from the parameter file."""
     if '--params-file' not in args:
         return
     for node in nodes:
@@ -186,7 +186,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
 def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
         args: Sequence[str] | None = None, executor: str | None = None,
         setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
-    """``main()`` of a node, or of several composed in one process: init, build, spin.
+    """Run ``main()`` of a node, or of several composed in one process: init, build, spin.
 
     Several factories make one process with one executor (as ros2_control's
     controller_manager holds the hardware interface and the controllers): messages

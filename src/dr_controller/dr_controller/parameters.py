@@ -57,7 +57,7 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
 
 @functools.cache
 def field_comments(model: type[BaseModel]) -> dict[str, str]:
-    """The ``#:`` comment of each field of ``model``, by field name (its description).
+    """Return the ``#:`` comment of each field of ``model``, by field name (its description).
 
     A field is documented, as Sphinx reads it, by ``#:`` lines right above it or a
     ``#:`` comment at the end of its line; a ``Field(description=...)`` wins. The text
@@ -118,7 +118,7 @@ def leaf_descriptions(model: type[BaseModel], prefix: str = '') -> dict[str, str
 
 
 def range_text(info: FieldInfo) -> str:
-    """The allowed range of a field as the model checks it, e.g. ``> 0 and <= 60``."""
+    """Describe a field's allowed range as the model checks it, e.g. ``> 0 and <= 60``."""
     annotation = info.annotation
     if isinstance(annotation, type) and issubclass(annotation, enum.Enum):
         return ' / '.join(str(member.value) for member in annotation)
@@ -194,7 +194,7 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
 
 
 def section_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
-    """The nested ``ros__parameters`` of ``node`` (``/**`` first, then the node's own).
+    """Return the nested ``ros__parameters`` of ``node`` (``/**`` first, then its own).
 
     A leading ``/``, the ``/**`` wildcard section and ``/**/NODE`` (the node in any
     namespace) are understood, as by ``--params-file``; the more specific section
@@ -218,7 +218,7 @@ def section_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]
 
 def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str],
                     nodes: Iterable[str]) -> dict[str, Any]:
-    """A copy of ``document`` with ``NODE.dotted.name=value`` items set.
+    """Return a copy of ``document`` with ``NODE.dotted.name=value`` items set.
 
     The value is parsed as YAML (``1e-6``, ``true``, ``[1, 2]``, ``recursive``); NODE
     must be one of ``nodes``.

@@ -52,7 +52,7 @@ _TYPE_WORDS = {ParameterType.PARAMETER_BOOL: 'a bool (true/false)',
 
 
 def _kind(default: Any) -> int:
-    """The ROS parameter type of a field from its default (a list of str: strings)."""
+    """Return the ROS parameter type of a field from its default (a list of str: strings)."""
     if isinstance(default, list) and default and isinstance(default[0], str):
         return ParameterType.PARAMETER_STRING_ARRAY
     return _TYPES[type(default)]
@@ -122,7 +122,7 @@ def _coerce_override(node: Node, name: str, kind: int, info: FieldInfo) -> None:
 
 
 def unknown_overrides(nodes: Iterable[Node]) -> dict[str, list[str]]:
-    """Overrides (``--params-file``, ``-p``) that no node of ``nodes`` declared, by node.
+    """Find the overrides (``--params-file``, ``-p``) no node of ``nodes`` declared, by node.
 
     In a process of several nodes a ``-p`` applies to all of them, so a name counts
     as known when any node of the process declared it.
@@ -187,7 +187,7 @@ def declare_model(node: Node, model: type[ModelT], *, read_only: Iterable[str] =
 
 
 def node_values(node: Node, model: type[BaseModel], prefix: str = '') -> dict[str, Any]:
-    """The node's current values of ``model``'s parameters, by dotted name."""
+    """Read the node's current values of ``model``'s parameters, by dotted name."""
     values: dict[str, Any] = {}
     defaults = model_defaults(model)
     for name, _ in _leaves(model):

@@ -221,7 +221,7 @@ class BagPlayerNode(Node):
 
     # ------------------------------------------------------------------ publishing
     def _ready(self) -> bool:
-        """Subscribers (and, in lockstep, the supervisor's START status) are there."""
+        """Tell if subscribers (and, in lockstep, the supervisor's START status) are there."""
         subscribed = self._publisher.get_subscription_count() >= self.expected_subscribers
         if subscribed and self.wait_for_node:
             subscribed = self.wait_for_node in {

@@ -88,12 +88,12 @@ class AbsorberConfig(Frozen):
 
     @property
     def total_stiffness(self) -> float:
-        """k = k_a + k_g [N/m]."""
+        """Return the total stiffness k = k_a + k_g [N/m]."""
         return self.stiffness + self.ground_stiffness
 
     @property
     def total_damping(self) -> float:
-        """c = c_a + c_g [N s/m]."""
+        """Return the total damping c = c_a + c_g [N s/m]."""
         return self.damping + self.ground_damping
 
 
@@ -228,7 +228,7 @@ class PlantSimConfig(Frozen):
 
 
 def load_plant_config(path: str | Path, overrides: Iterable[str] = ()) -> PlantSimConfig:
-    """The ``plant_sim`` section of a scenario file, validated (for plant-side tools).
+    """Read the ``plant_sim`` section of a scenario file, validated (for plant-side tools).
 
     ``overrides`` are ``plant_sim.dotted.name=value`` items. Raises
     :class:`dr_controller.parameters.ParameterError` naming the field.

@@ -115,7 +115,7 @@ def state_space(model: SecondOrderModel) -> StateSpaceModel:
 
 
 def delay_system(model: SecondOrderModel, gain: float) -> tuple[FloatArray, FloatArray]:
-    """The closed loop with u(t) = g x_a(t - tau) as ``z' = A0 z + A1 z(t - tau)``.
+    """Write the closed loop with u(t) = g x_a(t - tau) as ``z' = A0 z + A1 z(t - tau)``.
 
     Returns
     -------

@@ -107,7 +107,7 @@ class PlantSimNode(Node):
         self._clock_publisher.publish(clock)
 
     def missing_nodes(self) -> list[str]:
-        """The ``lockstep.wait_for_nodes`` not (yet) running in this node's namespace."""
+        """Return the ``lockstep.wait_for_nodes`` not (yet) running in this node's namespace."""
         here = self.get_namespace()
         running = {name for name, namespace in self.get_node_names_and_namespaces()
                    if namespace == here}

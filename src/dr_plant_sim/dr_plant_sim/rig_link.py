@@ -101,7 +101,7 @@ READ_ONLY = ('target_address', 'listen_address', 'listen_port', 'io_mode', 'poll
 
 
 def quantile(ordered: Sequence[int], q: float) -> int:
-    """The q-quantile of sorted values: the smallest with at least q of them at or below."""
+    """Return the q-quantile of sorted values: the smallest with at least q of them at or below."""
     return ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
 
 

@@ -12,7 +12,7 @@ from .common import fail, json_safe
 
 
 def design(scenario: Scenario, count: int = 6) -> dict[str, Any]:
-    """The design figures of a scenario as a dictionary (see :func:`main`)."""
+    """Compute the design figures of a scenario as a dictionary (see :func:`main`)."""
     from ..spectrum import (
         correction_interval,
         coupled_spectrum,

@@ -30,12 +30,12 @@ def _is_message(value: Any) -> bool:
 
 
 def _field_names(message: Any, typestore: Any) -> list[str]:
-    """The message's fields in definition order (constants left out)."""
+    """Return the message's fields in definition order (constants left out)."""
     return [name for name, _ in typestore.fielddefs[message.__msgtype__][1]]
 
 
 def _plain(value: Any, typestore: Any) -> Any:
-    """A JSON-ready form of a field value (for arrays and sequences of messages)."""
+    """Convert a field value to a JSON-ready form (for arrays and sequences of messages)."""
     if _is_message(value):
         return {name: _plain(getattr(value, name), typestore)
                 for name in _field_names(value, typestore)}

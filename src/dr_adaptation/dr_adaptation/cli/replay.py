@@ -44,7 +44,7 @@ def _cell(row: Any, name: str) -> str:
 
 
 def print_table(result: ReplayResult, show_all: bool) -> None:
-    """The comparison, one line per event (matching monitor events folded unless all)."""
+    """Print the comparison, one line per event (matching monitor events folded unless all)."""
     columns = [('state', 'state'), ('k_hat', 'k^ [N/m]'), ('c_hat', 'c^ [N s/m]'),
                ('dk', 'dk'), ('dc', 'dc'), ('gain', 'g [N/m]'), ('delay', 'tau [ms]')]
     header = f'{"sample":>7} {"event":<10} ' + ' '.join(f'{t:<14}' for _, t in columns)

@@ -74,8 +74,11 @@ def _fmt(value: Any, spec: str) -> str:
 
 
 def default_labels(bags: Sequence[str]) -> list[str]:
-    """A distinct name per bag from its path: ``runs/a/bag`` is ``a`` (dr-experiment's
-    layout, DIR/bag), else the directory's name; more of the path where two coincide."""
+    """Name each bag distinctly from its path.
+
+    ``runs/a/bag`` is ``a`` (dr-experiment's layout, DIR/bag), else the directory's name;
+    more of the path where two coincide.
+    """
     paths = [Path(bag).resolve() for bag in bags]
     parts = [[part for part in (p.parts[:-1] if p.name == 'bag' else p.parts) if part != '/']
              for p in paths]
@@ -88,7 +91,7 @@ def default_labels(bags: Sequence[str]) -> list[str]:
 
 def markdown(labels: Sequence[str], tables: Sequence[dict[str, Any]],
              summaries: Sequence[dict[str, Any]]) -> str:
-    """The summary tables as Markdown, one section per run."""
+    """Format the summary tables as Markdown, one section per run."""
     lines = ['# Experiment report', '']
     for label, table, summary in zip(labels, tables, summaries, strict=True):
         final = summary['final_pair']
