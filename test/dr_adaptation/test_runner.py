@@ -54,7 +54,7 @@ def test_three_steps_reach_one_percent_and_every_step_shrinks_below_1e_8(paper):
     levels = summary['rms']
     after = levels['after_step']
     assert after[2] <= 0.01 * levels['nominal_dr']
-    assert all(b < a for a, b in zip([levels['nominal_dr'], *after], after[:-1]))
+    assert all(b < a for a, b in zip([levels['nominal_dr'], *after], after[:-1], strict=False))
     assert min(after) < 1e-8
 
 
@@ -232,7 +232,7 @@ def test_batch_runs_many_scenarios_like_single_runs():
         assert np.max(np.abs(batch.x_p[i] - single.x_p)) < 1e-9 * scale
         ours = [(d.sample, d.state) for d in batch.decisions[i]]
         assert ours == [(d.sample, d.state) for d in single.decisions]
-        for a, b in zip(batch.decisions[i], single.decisions):
+        for a, b in zip(batch.decisions[i], single.decisions, strict=True):
             assert a.k_hat == pytest.approx(b.k_hat, rel=1e-9)
             assert a.gain == pytest.approx(b.gain, rel=1e-9)
 

@@ -207,14 +207,14 @@ def test_event_contract_is_checked():
 def test_recursion_converges_geometrically_and_then_holds_as_converged():
     # With a real coupling (800, 1.5) unlike the nominal one (780, 1.3), the main terms
     # are not exact: each step shrinks |Dk|, |Dc| by a constant factor (19).
-    sup = Supervisor(config(thresholds={'converged_step': 1e-9}, schedule={'dr_on_time': 1.0,
-                                                                          'correction_start_time': 2.0},
+    sup = Supervisor(config(thresholds={'converged_step': 1e-9},
+                            schedule={'dr_on_time': 1.0, 'correction_start_time': 2.0},
                             correction={'interval': 1.0}))
     decisions = drive(sup, 40_000, coupling=(800.0, 1.5))
     steps = [d for d in decisions if d.kind is EventKind.CORRECTION]
     errors = [abs(K_REAL - d.k_hat) for d in steps if d.state is State.CORRECTING]
     assert len(errors) >= 3
-    ratios = [b / a for a, b in zip(errors, errors[1:])]
+    ratios = [b / a for a, b in zip(errors, errors[1:], strict=False)]
     assert all(r < 0.1 for r in ratios)  # |1 - (780 + 8.2j)/(800 + 9.4j)| is about 0.03
     held = [d for d in steps if d.state is State.CONVERGED]
     assert held and not any(d.pair_changed for d in held)

@@ -30,7 +30,8 @@ START_TIMEOUT_S = 2.0
 
 
 def start(namespace: str = '/', supervisor_name: str | None = None,
-          wait_for: list[str] | None = None, supervisor_namespace: str | None = None) -> tuple[tuple[int, str] | None, PlantSimNode]:
+          wait_for: list[str] | None = None, supervisor_namespace: str | None = None,
+          ) -> tuple[tuple[int, str] | None, PlantSimNode]:
     """Run a plant (2 subscribers expected), a controller, an echo and maybe a named node."""
     context = Context()
     rclpy.init(context=context, domain_id=free_domain())
