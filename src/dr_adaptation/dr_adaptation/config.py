@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enum import Enum, StrEnum
+from enum import StrEnum
 from typing import Annotated
 
 from dr_plant_sim.config import AbsorberConfig, Frozen, PrimaryConfig
@@ -12,7 +12,7 @@ Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 
-class Strategy(str, Enum):
+class Strategy(StrEnum):
     """How the supervisor corrects the pair after the nominal DR is on."""
 
     RECURSIVE = 'recursive'  #: the generalized recursive correction, eqs. (18)-(28)
@@ -20,7 +20,7 @@ class Strategy(str, Enum):
     OFF = 'off'  #: nominal DR only, no correction
 
 
-class SteadyStateMeasure(str, Enum):
+class SteadyStateMeasure(StrEnum):
     """What the steady-state check (30) compares between the last two cycles of x_p."""
 
     WAVEFORM = 'waveform'  #: the paper's RMSE of the samples; noise adds ~2 sigma / A

@@ -19,7 +19,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import deque
-from enum import Enum, IntEnum
+from enum import IntEnum, StrEnum
 from typing import NamedTuple
 
 import numpy as np
@@ -54,7 +54,7 @@ class State(IntEnum):
     MANUAL = 10  #: a pair set by hand on the controller; adaptation paused until resumed
 
 
-class EventKind(str, Enum):
+class EventKind(StrEnum):
     """Why the supervisor looked at the data."""
 
     MONITOR = 'monitor'
