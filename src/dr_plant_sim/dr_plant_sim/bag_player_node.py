@@ -173,7 +173,7 @@ class BagPlayerNode(Node):
         self.rate = config.rate
         self.clock_every = config.clock_every
         self.expected_subscribers = config.expected_subscribers
-        self.wait_for_node = config.wait_for_node
+        self.wait_for_node_name = config.wait_for_node
         self.start_timeout = config.start_timeout
         self.status_timeout = config.status_timeout
         self.exit_when_done = config.exit_when_done
@@ -223,8 +223,8 @@ class BagPlayerNode(Node):
     def _ready(self) -> bool:
         """Tell if subscribers (and, in lockstep, the supervisor's START status) are there."""
         subscribed = self._publisher.get_subscription_count() >= self.expected_subscribers
-        if subscribed and self.wait_for_node:
-            subscribed = self.wait_for_node in {
+        if subscribed and self.wait_for_node_name:
+            subscribed = self.wait_for_node_name in {
                 info.node_name for info in
                 self.get_subscriptions_info_by_topic(self._publisher.topic_name)}
         if subscribed and (self.mode == 'timed' or self.next_event is not None):
@@ -232,7 +232,8 @@ class BagPlayerNode(Node):
         if time.monotonic() - self._created > self.start_timeout:
             what = (f'{self._publisher.get_subscription_count()} of '
                     f'{self.expected_subscribers} subscribers of displacements'
-                    + (f' (waiting for {self.wait_for_node})' if self.wait_for_node else ''))
+                    + (f' (waiting for {self.wait_for_node_name})' if self.wait_for_node_name
+                       else ''))
             if self.mode == 'lockstep' and self.next_event is None:
                 what += ' and no AdaptationStatus from the supervisor'
             self._finish(1, f'bag_player: {what} after {self.start_timeout:g} s')
