@@ -275,7 +275,7 @@ def _storage_writers() -> dict[str, Any]:
     from rosbags.rosbag2.storage_mcap import McapWriter
     from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
-    storage_mcap.version = lambda _name: _rosbags_version()  # type: ignore[assignment]
+    storage_mcap.version = lambda _: _rosbags_version()  # type: ignore[attr-defined,assignment]
     return {'mcap': McapWriter, 'sqlite3': Sqlite3Writer}
 
 

@@ -36,6 +36,10 @@ from .supervisor import Decision
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
 
+    #: (exit code, message), set by :func:`dr_controller.node_runtime.request_exit`
+    #: (there is no such attribute before: the run has not ended).
+    exit_request: tuple[int, str]
+
     def __init__(self, scenario: Scenario, progress: Callable[[Any], None] | None = None,
                  **kwargs: Any) -> None:
         super().__init__('experiment_monitor', **kwargs)

@@ -34,7 +34,8 @@ def sliding_rms(signal: ArrayLike, length: int) -> np.ndarray:
     padded = np.concatenate([np.zeros(length - 1), squares])
     sums = np.lib.stride_tricks.sliding_window_view(padded, length).sum(axis=1)
     counts = np.minimum(np.arange(1, x.size + 1), length)
-    return np.sqrt(sums / counts)
+    rms: np.ndarray = np.sqrt(sums / counts)
+    return rms
 
 
 def plot_spectra(path: Path, plant: PlantSimConfig,

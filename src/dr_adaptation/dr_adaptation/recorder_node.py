@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+from diagnostic_msgs.msg import DiagnosticArray
 from dr_controller.node_runtime import (
     make_executor,
     request_exit,
@@ -271,7 +271,7 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
         self.close()
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]  # unannotated in rclpy
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -285,7 +285,8 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=args,  # type: ignore[arg-type]  # rcl takes any sequence of str
+               signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     signals: list[int] = []

@@ -31,6 +31,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from dr_controller.node_runtime import run, wall_timer
@@ -79,7 +80,7 @@ DECISIONS_KEPT = 10_000
 class SupervisorNode(Node):
     """The adaptation supervisor node (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('adaptation_supervisor', **kwargs)
         self.config = declare_model(self, SupervisorConfig,
                                     read_only=tuple(model_defaults(SupervisorConfig)))

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -59,7 +60,7 @@ READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lo
 class ControllerNode(Node):
     """The delayed-feedback controller node (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('dr_controller', **kwargs)
         self.config = declare_model(self, ControllerConfig, read_only=READ_ONLY)
         config = self.config

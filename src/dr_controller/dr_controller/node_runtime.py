@@ -20,9 +20,10 @@ from pathlib import Path
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
+from rclpy.timer import Timer
 
 from .parameters import ROS_STANDARD_PARAMETERS, ParameterError
 from .ros_parameters import unknown_overrides
@@ -41,16 +42,17 @@ def request_exit(node: Node, code: int = 0, message: str = '') -> None:
     error; a finished run is not one.
     """
     if getattr(node, 'exit_request', None) is None:
-        node.exit_request = (code, message)  # type: ignore[attr-defined]
+        request = (code, message)
+        node.exit_request = request  # type: ignore[attr-defined]
         future = getattr(node, 'exit_future', None)
         if future is not None and not future.done():
-            future.set_result(node.exit_request)
+            future.set_result(request)
 
 
 def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
     """Return the first exit request among ``nodes`` (None if none asked to stop)."""
     for node in nodes:
-        request = getattr(node, 'exit_request', None)
+        request: tuple[int, str] | None = getattr(node, 'exit_request', None)
         if request is not None:
             return request
     return None
@@ -67,7 +69,7 @@ def watch_exit(nodes: Sequence[Node]) -> Future:
     return future
 
 
-def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa: ANN201
+def wall_timer(node: Node, period: float, callback: Callable[[], None]) -> Timer:
     """Create a timer on the steady (wall) clock, whatever ``use_sim_time`` says.
 
     Watchdogs and timeouts must keep running when simulated time stops: on the node's
@@ -76,7 +78,8 @@ def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201
+def make_executor(kind: str = 'events',
+                  context: rclpy.context.Context | None = None) -> Executor:
     """Make an executor by name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
@@ -88,7 +91,8 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(msg)
 
 
-def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.0) -> int:  # noqa: ANN001
+def spin_until_finished(executor: Executor, nodes: Sequence[Node],
+                        timeout_sec: float = 1.0) -> int:
     """Spin until a node calls :func:`request_exit`, Ctrl-C or shutdown; the exit code."""
     for node in nodes:
         executor.add_node(node)
@@ -164,10 +168,11 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     """
     use_project_dds_profile()
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
         raise NodeSetupError(_first_line(err)) from None
     nodes: list[Node] = []
+    refused: tuple[type[Exception], ...] = (NodeSetupError, *setup_errors)
     try:
         for make in factories:
             nodes.append(make())
@@ -175,7 +180,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
         if message:
             raise NodeSetupError(message)
         _warn_unmatched_sections(nodes, sys.argv if args is None else args)
-    except (NodeSetupError, *setup_errors) as err:
+    except refused as err:
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()

@@ -12,7 +12,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Iterable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import annotated_types
 from pydantic import BaseModel
@@ -40,9 +40,10 @@ from .parameters import leaves as _leaves
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
 
-_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
-          list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+_TYPES: dict[type, int] = {
+    bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+    list: ParameterType.PARAMETER_DOUBLE_ARRAY}
 _TYPE_WORDS = {ParameterType.PARAMETER_BOOL: 'a bool (true/false)',
                ParameterType.PARAMETER_INTEGER: 'an integer',
                ParameterType.PARAMETER_DOUBLE: 'a float (write 2.0, not 2)',
@@ -54,7 +55,7 @@ _TYPE_WORDS = {ParameterType.PARAMETER_BOOL: 'a bool (true/false)',
 def _kind(default: Any) -> int:
     """Return the ROS parameter type of a field from its default (a list of str: strings)."""
     if isinstance(default, list) and default and isinstance(default[0], str):
-        return ParameterType.PARAMETER_STRING_ARRAY
+        return cast(int, ParameterType.PARAMETER_STRING_ARRAY)
     return _TYPES[type(default)]
 
 

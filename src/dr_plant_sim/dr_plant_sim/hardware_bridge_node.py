@@ -41,7 +41,7 @@ from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
-from diagnostic_msgs.msg import (  # type: ignore[import-untyped]
+from diagnostic_msgs.msg import (
     DiagnosticArray,
     DiagnosticStatus,
     KeyValue,
@@ -388,7 +388,7 @@ class HardwareBridge(Node):
         if self._thread is not None:
             self._thread.join(timeout=1.0)
         self._sock.close()
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]  # unannotated in rclpy
 
 
 def main(args: Sequence[str] | None = None) -> int:

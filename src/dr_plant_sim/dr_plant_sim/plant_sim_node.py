@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from typing import Any
 
 from dr_controller.node_runtime import request_exit, run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
@@ -37,6 +38,7 @@ from dr_controller.topics import (
 from dr_controller.wire import decode_actuation, encode_displacement
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from dr_interfaces.msg import ActuationCommand, DisplacementSample
@@ -53,7 +55,7 @@ EXIT_START_TIMEOUT = 4
 class PlantSimNode(Node):
     """The plant simulator node (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('plant_sim', **kwargs)
         self.config = declare_model(self, PlantSimConfig,
                                     read_only=tuple(model_defaults(PlantSimConfig)))
@@ -85,7 +87,7 @@ class PlantSimNode(Node):
             wall_timer(self, 0.05, self._lockstep_watch)
         else:
             self._t0 = 0.0
-            self._timer = None
+            self._timer: Timer | None = None
             wall_timer(self, 0.05, self._realtime_start)
             wall_timer(self, 1.0, self._report)
         self.get_logger().info(

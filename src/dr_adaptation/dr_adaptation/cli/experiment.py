@@ -17,22 +17,26 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from ..scenario import ScenarioError, load_scenario
 from .common import fail, output_dir
 from .report_text import write_results
+
+if TYPE_CHECKING:
+    from ..experiment import Progress
 
 #: Exit code of a run that finished but did not control as configured (a pair never
 #: set, the DR never switched on, a safety stop not applied): summary.json says why.
 EXIT_CONTROL_FAILED = 5
 
 
-def _progress_printer():  # noqa: ANN202
+def _progress_printer() -> Callable[[Progress], None]:
     tty = sys.stdout.isatty()
     last = [0.0]
 
-    def show(p) -> None:  # noqa: ANN001
+    def show(p: Progress) -> None:
         now = time.monotonic()
         if not tty and now - last[0] < 5.0:
             return
@@ -113,7 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     rig = None
     if args.plant == 'rig':
-        rig = RigSettings(*args.rig_ports, start_emulator=args.emulator,
+        listen_port, target_port = args.rig_ports  # nargs=2
+        rig = RigSettings(listen_port, target_port, start_emulator=args.emulator,
                           composed=args.rig_layout == 'composed', priority=args.rt_priority,
                           loop_cpus=args.loop_cpus, emulator_cpus=args.emulator_cpus)
         try:
