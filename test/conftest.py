@@ -48,7 +48,7 @@ def _use_the_project_dds_profile() -> None:
 
 
 def _session_domain() -> int:
-    """A ROS domain where no other node is seen (probed), else one from the pid.
+    """Pick a ROS domain where no other node is seen (probed), else one from the pid.
 
     Two sessions on one machine would share a pid-derived domain about once in 101;
     the probe (dr_adaptation.experiment.free_domain, localhost only) sees the other

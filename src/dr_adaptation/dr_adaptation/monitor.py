@@ -32,8 +32,13 @@ from .scenario import Scenario
 from .summary import summary_window, window_rms
 from .supervisor import Decision
 
+
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
+
+    #: (exit code, message), set by :func:`dr_controller.node_runtime.request_exit`
+    #: (there is no such attribute before: the run has not ended).
+    exit_request: tuple[int, str]
 
     def __init__(self, scenario: Scenario, progress: Callable[[Any], None] | None = None,
                  **kwargs: Any) -> None:

@@ -42,7 +42,7 @@ from typing import Annotated, Any
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+from diagnostic_msgs.msg import DiagnosticArray
 from dr_controller.node_runtime import (
     make_executor,
     request_exit,
@@ -264,7 +264,7 @@ class RecorderNode(Node):
 
     # ------------------------------------------------------------------ the end
     def summary(self) -> str:
-        """Counts per topic, the sample range and any gaps, and the recording rate."""
+        """Describe the counts per topic, the sample range and any gaps, and the recording rate."""
         counts = self.writer.counts
         total = sum(counts.values())
         elapsed = (self._last_message_wall - self._started_wall
@@ -304,7 +304,7 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
         self.close()
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]  # unannotated in rclpy
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -318,7 +318,8 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=args,  # type: ignore[arg-type]  # rcl takes any sequence of str
+               signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     signals: list[int] = []

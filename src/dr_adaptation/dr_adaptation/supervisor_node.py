@@ -31,21 +31,22 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from dr_controller.node_runtime import run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
 from dr_controller.wire import decode_displacement
-from dr_interfaces.msg import AdaptationStatus, DisplacementSample
-from dr_interfaces.srv import EvaluatePair
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterEvent
-from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 from std_srvs.srv import Trigger
+
+from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+from dr_interfaces.srv import EvaluatePair
 
 from .config import SupervisorConfig
 from .messages import decision_to_status, start_status
@@ -79,7 +80,7 @@ DECISIONS_KEPT = 10_000
 class SupervisorNode(Node):
     """The adaptation supervisor node (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('adaptation_supervisor', **kwargs)
         self.config = declare_model(self, SupervisorConfig,
                                     read_only=tuple(model_defaults(SupervisorConfig)))
@@ -176,7 +177,7 @@ class SupervisorNode(Node):
             self._decide(sample)
 
     def _joined_late(self, sample: int) -> None:
-        """Started while an experiment runs: say so, and hold (never decide blind).
+        """Say so and hold when started while an experiment runs (never decide blind).
 
         The pair in force and where the schedule is are unknown here (the data start at
         ``sample``, past the first event), so no decision could be right: the node
@@ -214,7 +215,7 @@ class SupervisorNode(Node):
 
     # ---------------------------------------------------------------- manual control
     def _on_parameter_event(self, event: ParameterEvent) -> None:
-        """A pair set on the controller by someone else: pause adaptation (MANUAL).
+        """Pause adaptation (MANUAL) for a pair set on the controller by someone else.
 
         The supervisor's own sets (and the controller's own, a restart or a stop it
         applies itself) always carry ``pair_from_sample``; a set without it that changes

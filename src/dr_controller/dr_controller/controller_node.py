@@ -29,17 +29,17 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
-from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+
 from .config import ControllerConfig
-from .delay_law import Command, DelayedFeedbackController, InvalidPairError
-from .delay_law import DelayBufferError
+from .delay_law import Command, DelayBufferError, DelayedFeedbackController, InvalidPairError
 from .node_runtime import run, wall_timer
-from .wire import decode_displacement, encode_actuation
 from .ros_parameters import check_update, declare_model
 from .topics import (
     ACTUATION,
@@ -50,6 +50,7 @@ from .topics import (
     STATUS_QOS,
     stamp_of_sample,
 )
+from .wire import decode_displacement, encode_actuation
 
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',
@@ -59,7 +60,7 @@ READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lo
 class ControllerNode(Node):
     """The delayed-feedback controller node (see the module docstring)."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('dr_controller', **kwargs)
         self.config = declare_model(self, ControllerConfig, read_only=READ_ONLY)
         config = self.config
@@ -185,7 +186,7 @@ class ControllerNode(Node):
             self._send(self.law.command(sample))
 
     def _restart(self, sample: int) -> None:
-        """The plant started again: a new experiment, from the configured start.
+        """Start a new experiment from the configured start: the plant started again.
 
         Every sample is forgotten (never act on stale ones), and the pair goes back to
         the one this node started with (its parameter file's ``gain``, ``delay``,
@@ -233,7 +234,7 @@ class ControllerNode(Node):
             self._send_ready_commands()
 
     def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
-        """The supervisor stopped the DR but could not reach this node: stop it here."""
+        """Stop the DR here: the supervisor stopped it but could not reach this node."""
         self.unapplied_stops += 1
         self._stopped_here = True
         self.get_logger().error(
@@ -248,7 +249,7 @@ class ControllerNode(Node):
                                     'the output is disabled all the same')
 
     def _end_hold(self) -> None:
-        """A hold at the horizon is over: its time does not count for the watchdog."""
+        """End a hold at the horizon: its time does not count for the watchdog."""
         if self._blocked_since is not None:
             self._last_sample_wall = max(self._last_sample_wall, time.monotonic())
         self._blocked_since = None

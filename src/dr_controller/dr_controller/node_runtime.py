@@ -20,16 +20,17 @@ from pathlib import Path
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
+from rclpy.timer import Timer
 
 from .parameters import ROS_STANDARD_PARAMETERS, ParameterError
 from .ros_parameters import unknown_overrides
 
 
 def _first_line(err: Exception) -> str:
-    """rcl's message without its C traceback (``, at ./src/...`` and after)."""
+    """Return rcl's message without its C traceback (``, at ./src/...`` and after)."""
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
     return text.split(', at ')[0]
 
@@ -41,23 +42,24 @@ def request_exit(node: Node, code: int = 0, message: str = '') -> None:
     error; a finished run is not one.
     """
     if getattr(node, 'exit_request', None) is None:
-        node.exit_request = (code, message)  # type: ignore[attr-defined]
+        request = (code, message)
+        node.exit_request = request  # type: ignore[attr-defined]
         future = getattr(node, 'exit_future', None)
         if future is not None and not future.done():
-            future.set_result(node.exit_request)
+            future.set_result(request)
 
 
 def exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
-    """The first exit request among ``nodes`` (None if none asked to stop)."""
+    """Return the first exit request among ``nodes`` (None if none asked to stop)."""
     for node in nodes:
-        request = getattr(node, 'exit_request', None)
+        request: tuple[int, str] | None = getattr(node, 'exit_request', None)
         if request is not None:
             return request
     return None
 
 
 def watch_exit(nodes: Sequence[Node]) -> Future:
-    """A future that completes when one of ``nodes`` calls :func:`request_exit`."""
+    """Return a future that completes when one of ``nodes`` calls :func:`request_exit`."""
     future = Future()
     for node in nodes:
         node.exit_future = future  # type: ignore[attr-defined]
@@ -67,8 +69,8 @@ def watch_exit(nodes: Sequence[Node]) -> Future:
     return future
 
 
-def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa: ANN201
-    """A timer on the steady (wall) clock, whatever ``use_sim_time`` says.
+def wall_timer(node: Node, period: float, callback: Callable[[], None]) -> Timer:
+    """Create a timer on the steady (wall) clock, whatever ``use_sim_time`` says.
 
     Watchdogs and timeouts must keep running when simulated time stops: on the node's
     clock under ``use_sim_time`` they would wait for /clock, which stops with the loop.
@@ -76,8 +78,9 @@ def wall_timer(node: Node, period: float, callback: Callable[[], None]):  # noqa
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None):  # noqa: ANN201
-    """An executor by name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
+def make_executor(kind: str = 'events',
+                  context: rclpy.context.Context | None = None) -> Executor:
+    """Make an executor by name: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
 
@@ -88,7 +91,8 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(msg)
 
 
-def spin_until_finished(executor, nodes: Sequence[Node], timeout_sec: float = 1.0) -> int:  # noqa: ANN001
+def spin_until_finished(executor: Executor, nodes: Sequence[Node],
+                        timeout_sec: float = 1.0) -> int:
     """Spin until a node calls :func:`request_exit`, Ctrl-C or shutdown; the exit code."""
     for node in nodes:
         executor.add_node(node)
@@ -140,7 +144,7 @@ def unknown_parameter_message(nodes: Sequence[Node]) -> str:
 
 
 def _warn_unmatched_sections(nodes: Sequence[Node], args: Sequence[str]) -> None:
-    """A node in a namespace that got nothing from the parameter file says why."""
+    """Warn for each node in a namespace that got nothing from the parameter file."""
     if '--params-file' not in args:
         return
     for node in nodes:
@@ -164,10 +168,11 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     """
     use_project_dds_profile()
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
         raise NodeSetupError(_first_line(err)) from None
     nodes: list[Node] = []
+    refused: tuple[type[Exception], ...] = (NodeSetupError, *setup_errors)
     try:
         for make in factories:
             nodes.append(make())
@@ -175,7 +180,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
         if message:
             raise NodeSetupError(message)
         _warn_unmatched_sections(nodes, sys.argv if args is None else args)
-    except (NodeSetupError, *setup_errors) as err:
+    except refused as err:
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
@@ -186,7 +191,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
 def run(factory: Callable[[], Node] | Sequence[Callable[[], Node]],
         args: Sequence[str] | None = None, executor: str | None = None,
         setup_errors: tuple[type[Exception], ...] = (ParameterError,)) -> int:
-    """``main()`` of a node, or of several composed in one process: init, build, spin.
+    """Run ``main()`` of a node, or of several composed in one process: init, build, spin.
 
     Several factories make one process with one executor (as ros2_control's
     controller_manager holds the hardware interface and the controllers): messages
