@@ -115,10 +115,13 @@ def test_observer_profiles_get_every_message_even_when_the_reader_matched_first(
 
 
 def test_a_reader_far_behind_its_writer_still_gets_every_sample() -> None:
-    """Fast DDS keeps at most 5,000 untaken samples per reader by default; a reader that
+    """Get every sample of a burst that outruns the reader by more than 5,000.
+
+    Fast DDS keeps at most 5,000 untaken samples per reader by default; a reader that
     fell further behind stalled for good (the recorder in bench_soak.py, at sample 42,100
     of 50,000). The project's profile (dr_controller/fastdds_profiles.xml, which the test
-    session uses as the nodes do) gives readers room for the topics' whole history."""
+    session uses as the nodes do) gives readers room for the topics' whole history.
+    """
     import os
 
     assert os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '').endswith(
