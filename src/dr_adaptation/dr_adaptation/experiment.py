@@ -371,7 +371,8 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
               every_sample=rig is None, recording=bag is not None)
         record = monitor.record()
         gap = monitor.exit_request[1] if monitor.exit_request[0] == 0 else ''
-        if 'recorder' in processes:
+        if 'recorder' in processes and recorder_parameters is not None and \
+                'expected_samples' in recorder_parameters:
             # The recorder is the slowest reader (seen 4,500 samples behind under load):
             # stop no writer before it has caught up, or what it had not yet received is
             # lost with the writer. It exits by itself once it has the whole run.

@@ -181,7 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from ..experiment import record_from_bag
         from . import report
 
-        if not result.monitor_gap and record_from_bag(bag, scenario.plant.n_samples) is None:
+        # In lockstep every sample and command is in the bag; a rig's UDP may lose some.
+        if (args.plant == 'sim' and not result.monitor_gap
+                and record_from_bag(bag, scenario.plant.n_samples) is None):
             bag_failure = (f'the bag {bag} does not hold every sample and command of the run '
                            '(see logs/recorder.log); the summary, made from the monitor, is whole')
 
