@@ -257,25 +257,36 @@ def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # no
 @pytest.mark.parametrize('storage', [
     'mcap', pytest.param('sqlite3', marks=pytest.mark.integration)])
 def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage: str) -> None:  # noqa: ANN001
+    """The bag keeps all the recorder had received but the open split (by design).
+
+    A split closes after flush_period of data (500 samples at 1 kHz) at the latest, so
+    the bag holds every sample the recorder had received, less at most 500, whatever
+    the load; what was still in flight to it is not the recorder's to lose (reported).
+    """
     path = tmp_path / 'bag'
     flush_period = 0.5
-    recorder = start_recorder(path, f'flush_period:={flush_period}', f'storage:={storage}')
+    recorder = start_recorder(path, f'flush_period:={flush_period}', f'storage:={storage}',
+                              'progress_period:=0.02')
     processes.append(recorder)
     rate = 2000.0  # samples of wall time per second; the data are 1 kHz
     publisher = start_publisher(4.0, rate=rate, recorder=recorder)
     processes.append(publisher)
-    published = int(publisher.wait_for('published 1500').split()[1])
+    received = 0
+    while received < 1500:  # the recorder's own reports of what it has received
+        received = int(recorder.wait_for('recorder: received up to sample').split()[-1]) + 1
+    while not recorder.lines.empty():  # and the newest one before the kill
+        line = recorder.lines.get()
+        recorder.seen.append(line)
+        if line.startswith('recorder: received up to sample'):
+            received = int(line.split()[-1]) + 1
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.finish()
     run = read_run(path)
     count = contiguous_samples(run)
     assert count == run.sample.size
-    lost = published - count
-    print(f'SIGKILL ({storage}, flush_period {flush_period} s): {published} samples '
-          f'published before the kill, {count} in the bag, {lost} lost')
-    # At most flush_period of data (500 samples) in the open split, plus what was in
-    # flight: 0.1 s of wall time allowed for a loaded machine.
-    assert lost <= flush_period * 1000 + 0.1 * rate
+    print(f'SIGKILL ({storage}, flush_period {flush_period} s): at least {received} samples '
+          f'received before the kill, {count} in the bag')
+    assert count >= received - round(flush_period * 1000), (count, received)
     assert count > 0 and run.counts['/adaptation_status'] >= 1
 
 

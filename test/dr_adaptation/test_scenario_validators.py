@@ -11,6 +11,8 @@ name the field on both.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,6 +26,8 @@ from dr_controller.node_runtime import NodeSetupError, build_nodes  # noqa: E402
 from dr_plant_sim.plant_sim_node import PlantSimNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
+
+CONFIG = Path(__file__).resolve().parents[2] / 'config'
 
 NODES = {'plant_sim': PlantSimNode, 'dr_controller': ControllerNode,
          'adaptation_supervisor': SupervisorNode}
@@ -139,3 +143,38 @@ def test_a_missing_file_is_one_line_on_both_paths(tmp_path) -> None:
     assert tool_error is not None and 'cannot read' in tool_error
     error, _ = node_path(path, 'plant_sim')
     assert error is not None and len(error.splitlines()) == 1 and 'params file' in error
+
+
+BIN = Path(sys.executable).parent
+
+
+def run_node(executable: str, path: Path) -> subprocess.CompletedProcess[str]:
+    """Start a node executable with ``--params-file path``; it must refuse at once."""
+    return subprocess.run([str(BIN / executable), '--ros-args', '--params-file', str(path)],
+                          capture_output=True, text=True, timeout=60, check=False)
+
+
+def test_a_scenario_that_fails_its_cross_section_checks_is_refused_by_the_supervisor(
+        tmp_path) -> None:
+    """As by the tools: a 2000 Hz controller in a 1000 Hz scenario (and a typo)."""
+    rate = 'sample_rate_hz: {}\n    watchdog_timeout'
+    text = (CONFIG / 'paper_sim.yaml').read_text().replace(rate.format('1000.0'),
+                                                          rate.format('2000.0'))
+    assert '2000.0' in text
+    path = tmp_path / 'scenario.yaml'
+    path.write_text(text)
+    tool_error = tool_path(path)
+    assert tool_error is not None and 'sample_rate_hz must be the same' in tool_error
+    result = run_node('adaptation_supervisor', path)
+    assert result.returncode == 2, result.stderr
+    assert 'sample_rate_hz must be the same in every section' in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+@pytest.mark.parametrize('text', ['', '# nothing but a comment\n'])
+def test_an_empty_parameter_file_is_refused_by_a_node_as_by_the_tools(text, tmp_path) -> None:
+    path = tmp_path / 'empty.yaml'
+    path.write_text(text)
+    result = run_node('plant_sim', path)
+    assert result.returncode == 2, result.stderr
+    assert 'is empty' in result.stderr and 'Traceback' not in result.stderr

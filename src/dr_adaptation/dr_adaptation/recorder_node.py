@@ -124,6 +124,9 @@ class RecorderConfig(Frozen):
     #: before the bag is closed (trailing statuses) [s].
     quiet_after: Annotated[float, Field(gt=0.0, le=60.0, allow_inf_nan=False)] = Field(
         0.5, description='with expected_samples: quiet time before closing [s]')
+    #: Print 'recorder: received up to sample N' on stdout this often [s]; 0 = never.
+    progress_period: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = Field(
+        0.0, description='print the newest sample received this often [s]; 0 = never')
     #: Refuse to start with less free disk space than this at the bag [MiB].
     min_free_mb: float = Field(64.0, description='refuse to start with less free disk '
                                'space [MiB]')
@@ -144,6 +147,8 @@ class RecorderNode(Node):
         self.flush_period = config.flush_period
         self.idle_timeout = config.idle_timeout
         self.expected_samples = config.expected_samples
+        self.progress_period = config.progress_period
+        self._next_progress = 0.0
         self.quiet_after = config.quiet_after
         #: With expected_samples: which samples' commands are in the bag.
         self._commanded = (np.zeros(config.expected_samples, dtype=bool)
@@ -235,6 +240,10 @@ class RecorderNode(Node):
     def _on_timer(self) -> None:
         if self._closed:
             return
+        now = time.monotonic()
+        if self.progress_period and now >= self._next_progress:
+            self._next_progress = now + self.progress_period
+            print(f'recorder: received up to sample {self._last_sample}', flush=True)
         writer = self.writer
         try:
             if writer.pending and writer.split_age[1] >= self.flush_period:

@@ -28,6 +28,7 @@ at the samples it asks for, and:
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -325,8 +326,40 @@ class SupervisorNode(Node):
             self.get_logger().info(format_decision(decision))
 
 
+def check_scenario_files(args: Sequence[str]) -> str:
+    """Return why a ``--params-file`` that is a whole scenario fails its checks ('' if none).
+
+    A file with sections for all three nodes is a scenario: the supervisor, the one node
+    that knows all three models, checks it as the offline tools do (one sample rate,
+    the controller's supervisor timeout below the plant's command timeout, a delay
+    buffer that holds every tuned delay), so a node graph started by hand refuses what
+    ``dr-simulate`` refuses. A file for this node alone is left to the node's own model.
+    """
+    from dr_controller.node_runtime import parameter_files
+    from dr_controller.parameters import ParameterError, read_parameter_file
+
+    from .scenario import NODES, ScenarioError, scenario_from_document
+
+    for path in parameter_files(args):
+        try:
+            document = read_parameter_file(path)
+        except ParameterError:
+            continue  # rcl says it in its own words
+        if not set(NODES) <= {key.rsplit('/', 1)[-1] for key in document}:
+            continue
+        try:
+            scenario_from_document(document, path)
+        except ScenarioError as err:
+            return str(err)
+    return ''
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_adaptation adaptation_supervisor``."""
+    problem = check_scenario_files(sys.argv if args is None else args)
+    if problem:
+        print(f'error: {problem}', file=sys.stderr, flush=True)
+        return 2
     return run(SupervisorNode, args)
 
 

@@ -143,6 +143,29 @@ def unknown_parameter_message(nodes: Sequence[Node]) -> str:
     return '\n'.join(lines)
 
 
+def parameter_files(args: Sequence[str]) -> list[str]:
+    """Return the ``--params-file`` paths in ``args`` (after ``--ros-args``)."""
+    return [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == '--params-file']
+
+
+def _refuse_empty_parameter_files(args: Sequence[str]) -> None:
+    """Refuse an empty parameter file: it would run every default without a word.
+
+    As the offline tools refuse an empty scenario. A missing or unparsable file is left
+    to rcl (its own one-line error).
+    """
+    for path in parameter_files(args):
+        try:
+            text = Path(path).read_text(encoding='utf-8')
+        except OSError:
+            continue
+        if not any(line.strip() and not line.lstrip().startswith('#')
+                   for line in text.splitlines()):
+            msg = (f'--params-file {path} is empty: it would run every default without a '
+                   'word (give it at least one node section)')
+            raise NodeSetupError(msg)
+
+
 def _warn_unmatched_sections(nodes: Sequence[Node], args: Sequence[str]) -> None:
     """Warn for each node in a namespace that got nothing from the parameter file."""
     if '--params-file' not in args:
@@ -167,6 +190,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     its default in force, silently).
     """
     use_project_dds_profile()
+    _refuse_empty_parameter_files(sys.argv if args is None else args)
     try:
         rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
