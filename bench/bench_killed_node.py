@@ -1,7 +1,8 @@
 """Benchmark: what a SIGKILLed supervisor costs the lockstep loop, in one run.
 
-With and without the project's Fast DDS profile. A node that dies without leaving stays matched until its DDS participant lease runs
-out; meanwhile every reliable writer keeps serving its dead reader. This starts the
+With and without the project's Fast DDS profile. A node that dies without leaving
+stays matched until its DDS participant lease runs out; meanwhile every reliable
+writer keeps serving its dead reader. This starts the
 default scenario's three node processes (40 s of data), kills the supervisor once the
 run is past sample 12,000, and prints the loop's rate (samples per second of wall time)
 before the kill and in 1 s bins after it, twice: with Fast DDS's defaults (a profiles
