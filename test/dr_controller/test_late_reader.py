@@ -132,6 +132,7 @@ def test_a_reader_far_behind_its_writer_still_gets_every_sample() -> None:
     rclpy.init(context=writer_context)
     got: list[int] = []
     stop = threading.Event()
+    spinner: threading.Thread | None = None
     try:
         reader = rclpy.create_node('slow_reader', context=reader_context)
 
@@ -159,5 +160,7 @@ def test_a_reader_far_behind_its_writer_still_gets_every_sample() -> None:
         assert got == list(range(burst)), f'{len(got)} of {burst}'
     finally:
         stop.set()
+        if spinner is not None:
+            spinner.join()  # before the shutdown it would otherwise see
         rclpy.try_shutdown(context=reader_context)
         rclpy.try_shutdown(context=writer_context)

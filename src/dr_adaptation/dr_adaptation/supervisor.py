@@ -303,13 +303,7 @@ class Supervisor:
         self._growth.clear()
         self._warn_interval()
         if self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE:
-            safety = self.config.safety
-            self._free = FreeResponseMonitor(
-                self.sample_rate_hz, self.frequency_hz, growth_factor=safety.growth_factor,
-                min_periods=safety.growth_periods, floor=safety.free_response_floor,
-                max_amplification=safety.max_amplification)
-            # The reference of the switch-on: the peak of the passive phase before it.
-            self._free.set_passive_peak(self._passive_peak)
+            self._free = self._new_free_response()
             self._free.start_segment(sample + 1)
         strategy = self.config.correction.strategy
         if strategy is Strategy.OFF:
@@ -653,17 +647,22 @@ class Supervisor:
         return self._asynchronous(sample, state, 'adaptation resumed: the pair of k^, c^ '
                                   '(8) again', changed=True)
 
+    def _new_free_response(self) -> FreeResponseMonitor:
+        """Build the free-response monitor, its first reference the passive peak."""
+        safety = self.config.safety
+        monitor = FreeResponseMonitor(
+            self.sample_rate_hz, self.frequency_hz, growth_factor=safety.growth_factor,
+            min_periods=safety.growth_periods, floor=safety.free_response_floor,
+            max_amplification=safety.max_amplification)
+        monitor.set_passive_peak(self._passive_peak)
+        return monitor
+
     def _watch_from(self, sample: int) -> None:
         """Watch the free response of a pair that some driver applies from ``sample + 1``."""
         if (self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE
                 and not math.isnan(self.frequency_hz)):
             if self._free is None:
-                safety = self.config.safety
-                self._free = FreeResponseMonitor(
-                    self.sample_rate_hz, self.frequency_hz, growth_factor=safety.growth_factor,
-                    min_periods=safety.growth_periods, floor=safety.free_response_floor,
-                    max_amplification=safety.max_amplification)
-                self._free.set_passive_peak(self._passive_peak)
+                self._free = self._new_free_response()
             self._restart_free_response(sample)
 
     def _asynchronous(self, sample: int, state: State, reason: str, *,
