@@ -50,6 +50,11 @@ from .sampled import Measurement, SampledPlant
 EXIT_COMMAND_TIMEOUT = 3
 #: Exit code of a run whose peers never showed up.
 EXIT_START_TIMEOUT = 4
+#: [s] a finished lockstep plant waits for its readers to acknowledge every sample
+#: before it exits (its samples are gone with it). A dead reader leaves the graph within
+#: the DDS lease (3 s with the project's profile), so this only waits for live readers
+#: that are behind: the recorder under load was seen 8,000 samples (5 s) behind.
+ACK_WAIT_S = 60.0
 
 
 class PlantSimNode(Node):
@@ -180,8 +185,8 @@ class PlantSimNode(Node):
         if self._reported:
             return
         self._publish_clock(self.n_samples)
-        if not self._publisher.wait_for_all_acked(
-                Duration(seconds=0.5)) and time.monotonic() - (self._finished_at or 0) < 10.0:
+        waited = time.monotonic() - (self._finished_at or 0)
+        if not self._publisher.wait_for_all_acked(Duration(seconds=0.5)) and waited < ACK_WAIT_S:
             return  # try again from the watch timer: a subscriber is still reading
         summary = (f'plant_sim: {self.published} samples published, '
                    f'{self.plant.saturation_count} actuator saturations, '
