@@ -532,3 +532,14 @@ def test_a_manual_pair_whose_free_response_diverges_is_stopped() -> None:
     stop = decisions[-1]
     assert stop.state is State.SAFETY_STOP and not stop.enabled and stop.pair_changed
     assert 'free response grew' in stop.reason
+
+
+def test_a_refused_resume_leaves_adaptation_paused_with_the_manual_pair() -> None:
+    sup = Supervisor(config())
+    drive(sup, 8000)
+    sup.manual_pair(8000, 150.0, 0.05, True)
+    resumed = sup.resume(8000)
+    held = sup.refuse(resumed, 'no answer')
+    assert held.state is State.MANUAL and not held.pair_changed
+    assert (held.gain, held.delay, sup.state) == (150.0, 0.05, State.MANUAL)
+    assert 'resume not applied' in held.reason

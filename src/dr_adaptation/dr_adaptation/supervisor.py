@@ -146,6 +146,8 @@ class Supervisor:
         self._reverts_in_a_row = 0
         #: (gain, delay, enabled, k_hat, c_hat, step, and the step counters) before the event.
         self._before: tuple[float, float, bool, float, float, int, int, bool, int] | None = None
+        #: The sample of the last resume after a manual override (refuse() undoes it).
+        self._resumed_at: int | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
         self._window_for = math.nan
         self._window = 0
@@ -228,13 +230,11 @@ class Supervisor:
         self._last_event = sample
         if self._stop_pending is not None:  # a refused safety stop: ask again
             why, self._stop_pending = self._stop_pending, None
-            self._before = (self.gain, self.delay, True, self.k_hat, self.c_hat, self.step,
-                            self._taken, self._steps_done, self._reverts_in_a_row)
+            self._before = self._snapshot(enabled=True)
             return self._finish(sample, EventKind.MONITOR, State.SAFETY_STOP,
                                 f'{why} (asked again)', rms_p=math.nan, rms_a=math.nan,
                                 changed=True, final=True)
-        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat, self.step,
-                        self._taken, self._steps_done, self._reverts_in_a_row)
+        self._before = self._snapshot()
         # One pass over the new samples: the peak is NaN or inf if any sample is.
         peak_p = float(np.abs(xp[-since_last:]).max())
         peak = max(peak_p, float(np.abs(xa[-since_last:]).max()))
@@ -633,8 +633,8 @@ class Supervisor:
         if math.isnan(self.frequency_hz):
             msg = 'f^ is not known yet: no tuned pair to resume with'
             raise ValueError(msg)
-        self._before = (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
-                        self.step, self._taken, self._steps_done, self._reverts_in_a_row)
+        self._before = self._snapshot()
+        self._resumed_at = sample
         self.gain, self.delay = self._tuned()  # (8), (20)
         self.enabled = True
         self._growth.clear()
@@ -656,6 +656,13 @@ class Supervisor:
             max_amplification=safety.max_amplification)
         monitor.set_passive_peak(self._passive_peak)
         return monitor
+
+    def _snapshot(self, enabled: bool | None = None) -> tuple[
+            float, float, bool, float, float, int, int, bool, int]:
+        """Return what :meth:`refuse` restores: the pair, the estimates, the step counts."""
+        return (self.gain, self.delay, self.enabled if enabled is None else enabled,
+                self.k_hat, self.c_hat, self.step, self._taken, self._steps_done,
+                self._reverts_in_a_row)
 
     def _watch_from(self, sample: int) -> None:
         """Watch the free response of a pair that some driver applies from ``sample + 1``."""
@@ -694,8 +701,7 @@ class Supervisor:
                 or decision.sample != self._last_event):
             msg = 'refuse() takes the last decision, and only one that changed the pair'
             raise ValueError(msg)
-        if decision.state is not State.MANUAL and decision.reason.startswith(
-                'adaptation resumed'):
+        if decision.sample == self._resumed_at:
             # A refused resume: still paused, with the pair set by hand.
             self.gain, self.delay, self.enabled = self._before[:3]
             self._before = None

@@ -168,7 +168,7 @@ def _refuse_empty_parameter_files(args: Sequence[str]) -> None:
 
 def _warn_unmatched_sections(nodes: Sequence[Node], args: Sequence[str]) -> None:
     """Warn for each node in a namespace that got nothing from the parameter file."""
-    if '--params-file' not in args:
+    if not parameter_files(args):
         return
     for node in nodes:
         given = set(node._parameter_overrides) - set(ROS_STANDARD_PARAMETERS)  # noqa: SLF001
@@ -189,8 +189,9 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     parameters no node of the process declares (a misspelled key would otherwise leave
     its default in force, silently).
     """
+    given = sys.argv if args is None else args
     use_project_dds_profile()
-    _refuse_empty_parameter_files(sys.argv if args is None else args)
+    _refuse_empty_parameter_files(given)
     try:
         rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
@@ -203,7 +204,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
         message = unknown_parameter_message(nodes)
         if message:
             raise NodeSetupError(message)
-        _warn_unmatched_sections(nodes, sys.argv if args is None else args)
+        _warn_unmatched_sections(nodes, given)
     except refused as err:
         for node in reversed(nodes):
             node.destroy_node()

@@ -94,27 +94,27 @@ def field_comments(model: type[BaseModel]) -> dict[str, str]:
 _FIELD_LINE = re.compile(r'^    (\w+)\s*:')
 
 
-def leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
-    """Every leaf field of a nested model: (dotted name, field info)."""
+def _walk(model: type[BaseModel],
+          prefix: str = '') -> Iterator[tuple[str, type[BaseModel], str, FieldInfo]]:
+    """Yield every leaf field of a nested model: (dotted name, its model, name, info)."""
     for name, info in model.model_fields.items():
         annotation = info.annotation
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            yield from leaves(annotation, f'{prefix}{name}.')
+            yield from _walk(annotation, f'{prefix}{name}.')
         else:
-            yield f'{prefix}{name}', info
+            yield f'{prefix}{name}', model, name, info
+
+
+def leaves(model: type[BaseModel], prefix: str = '') -> Iterator[tuple[str, FieldInfo]]:
+    """Yield every leaf field of a nested model: (dotted name, field info)."""
+    for dotted, _, _, info in _walk(model, prefix):
+        yield dotted, info
 
 
 def leaf_descriptions(model: type[BaseModel], prefix: str = '') -> dict[str, str]:
-    """Dotted parameter name -> its ``#:`` comment (:func:`field_comments`), '' if none."""
-    described: dict[str, str] = {}
-    comments = field_comments(model)
-    for name, info in model.model_fields.items():
-        annotation = info.annotation
-        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            described.update(leaf_descriptions(annotation, f'{prefix}{name}.'))
-        else:
-            described[f'{prefix}{name}'] = comments.get(name, '')
-    return described
+    """Map each dotted parameter name to its ``#:`` comment (:func:`field_comments`)."""
+    return {dotted: field_comments(owner).get(name, '')
+            for dotted, owner, name, _ in _walk(model, prefix)}
 
 
 def range_text(info: FieldInfo) -> str:
