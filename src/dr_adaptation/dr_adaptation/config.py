@@ -37,6 +37,22 @@ class DivergenceTest(StrEnum):
     RMS_TREND = 'rms_trend'
 
 
+class TrackingMode(StrEnum):
+    """Whether the pair follows the excitation frequency between corrections."""
+
+    OFF = 'off'  #: the paper's scheme: f^ fixed (or detected once), k^, c^ at f^ only
+    TRACK = 'track'  #: f^ and its rate estimated online, the pair retuned as f^ moves
+
+
+class Branch(StrEnum):
+    """Which family of pairs (8) tunes the DR (:func:`dr_adaptation.tuning.pair_from_phasor`)."""
+
+    POSITIVE = 'positive'  #: g > 0 with the smallest positive delay (the paper's)
+    NEGATIVE = 'negative'  #: g < 0 with the delay half a period away
+    #: the one whose rightmost root of (5) on the nominal model is further left
+    AUTO = 'auto'
+
+
 class NominalConfig(Frozen):
     """The nominal (hat) values the controller is tuned with (physics reference Sec. 3).
 
@@ -168,6 +184,44 @@ class DetectionConfig(Frozen):
     window: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 2.0
 
 
+class TrackingConfig(Frozen):
+    """Frequency tracking (:mod:`dr_adaptation.tracking`)."""
+
+    #: off: the paper's scheme; track: f^ and its rate from x_a, the pair retuned (8) at
+    #: the predicted f^ with the absorber model (T3) as f^ moves.
+    mode: TrackingMode = TrackingMode.OFF
+    #: Length of the newest x_a window the chirp (T1) is fitted over [s].
+    window: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 4.0
+    #: An estimate whose fit leaves more than this fraction of the amplitude unexplained
+    #: is not taken (a free response or a step in the window); f^ is carried on.
+    max_residual: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.05
+    #: Periods of f^ between two frequency estimates (and possible retunes).
+    update_periods: Annotated[int, Field(ge=1, le=1000)] = 1
+    #: Retune when the predicted f^ moved by more than this fraction of it since the
+    #: pair in force was tuned (and by more than twice its standard error).
+    retune_tolerance: Annotated[float, Field(gt=0.0, lt=0.1, allow_inf_nan=False)] = 5e-5
+    #: Prior standard deviation of M = m_a / s in (T3), relative to m^_a.
+    mass_uncertainty: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 0.1
+    #: Prior standard deviation of the actuator's extra delay d in (T3) [s].
+    delay_uncertainty: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.002
+    #: One measured point of (T3) is kept per band of this relative width of f^.
+    band: Annotated[float, Field(gt=0.0, le=0.5, allow_inf_nan=False)] = 0.002
+
+    @field_validator('mode', mode='before')
+    @classmethod
+    def _off_as_yaml_reads_it(cls, value: object) -> object:
+        # YAML 1.1 (PyYAML, and rcl's parser) reads an unquoted `off` as false.
+        return TrackingMode.OFF if value is False else value
+
+
+class TuningConfig(Frozen):
+    """How the pair is computed from the absorber values (8)."""
+
+    #: positive (the paper's), negative (g < 0, half a period of delay less or more) or
+    #: auto (the better rightmost root of (5) on the nominal model at the switch-on).
+    branch: Branch = Branch.POSITIVE
+
+
 class SupervisorConfig(Frozen):
     """All ``adaptation_supervisor`` parameters of a scenario."""
 
@@ -183,6 +237,10 @@ class SupervisorConfig(Frozen):
     safety: SafetyConfig = SafetyConfig()
     #: Detection of the excitation frequency f^, used when nominal.frequency_hz is 0.
     detection: DetectionConfig = DetectionConfig()
+    #: Frequency tracking: off (the paper's scheme) or track.
+    tracking: TrackingConfig = TrackingConfig()
+    #: The family of pairs (8) used: positive, negative or auto.
+    tuning: TuningConfig = TuningConfig()
     #: f_s [Hz] of the displacement samples (sample k at t_k = k / f_s); the same in every
     #: node of a scenario.
     sample_rate_hz: Annotated[float, Field(gt=0.0, le=1.0e6, allow_inf_nan=False)] = 1000.0

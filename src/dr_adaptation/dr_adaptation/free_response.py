@@ -49,6 +49,8 @@ SIGNIFICANCE = 3.0
 AMPLITUDE_BLOCKS = 3
 #: At most this many blocks are kept per segment (the longest fitted span).
 MAX_BLOCKS = 512
+#: set_frequency rebuilds the blocks' basis when f^ moved by more than this fraction.
+RETUNE_FRACTION = 1e-3
 
 
 class FreeResponseAssessment(NamedTuple):
@@ -130,6 +132,7 @@ class FreeResponseMonitor:
     def __init__(self, sample_rate_hz: float, frequency_hz: float, *, growth_factor: float,
                  min_periods: int, floor: float, max_amplification: float) -> None:
         self.sample_rate_hz = sample_rate_hz
+        self.frequency_hz = frequency_hz  #: f^ the blocks are fitted at [Hz]
         self.block = max(4, round(sample_rate_hz / frequency_hz))
         self._basis = orthonormal_basis(block_basis(self.block, sample_rate_hz, frequency_hz))
         self.growth_factor = growth_factor
@@ -148,6 +151,20 @@ class FreeResponseMonitor:
         self._peak_times: deque[float] = deque(maxlen=AMPLITUDE_BLOCKS)
         self._log_peak: deque[float] = deque(maxlen=AMPLITUDE_BLOCKS)
         self._level = math.nan
+
+    def set_frequency(self, frequency_hz: float) -> None:
+        """Fit the next blocks at ``frequency_hz`` (tracking), keeping the segment.
+
+        The blocks' basis is rebuilt only when f^ moved by more than
+        ``RETUNE_FRACTION`` of itself since it was built: the fit's first-order terms
+        absorb a smaller error (its residual is of second order in it).
+        """
+        if abs(frequency_hz - self.frequency_hz) <= RETUNE_FRACTION * self.frequency_hz:
+            return
+        self.frequency_hz = frequency_hz
+        self.block = max(4, round(self.sample_rate_hz / frequency_hz))
+        self._basis = orthonormal_basis(block_basis(self.block, self.sample_rate_hz,
+                                                    frequency_hz))
 
     @property
     def history_needed(self) -> int:

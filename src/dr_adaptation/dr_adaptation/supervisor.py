@@ -26,7 +26,14 @@ import numpy as np
 from dr_plant_sim.config import AbsorberConfig, PrimaryConfig
 from numpy.typing import ArrayLike
 
-from .config import DivergenceTest, SteadyStateMeasure, Strategy, SupervisorConfig
+from .config import (
+    Branch,
+    DivergenceTest,
+    SteadyStateMeasure,
+    Strategy,
+    SupervisorConfig,
+    TrackingMode,
+)
 from .correction import (
     cycle_mismatch,
     harmonic_cycle_mismatch,
@@ -36,6 +43,9 @@ from .correction import (
     single_step,
 )
 from .free_response import FreeResponseAssessment, FreeResponseMonitor
+from .frequency import FrequencyError
+from .tracking import PhasorModel, PhasorPoint, estimate_chirp
+from .tuning import pair_from_phasor
 
 
 class State(IntEnum):
@@ -82,8 +92,12 @@ class Decision(NamedTuple):
     g_measured: complex  #: G^ (22), NaN if not measured
     rms_x_p: float  #: RMS of x_p over the window [m]
     rms_x_a: float  #: RMS of x_a over the window [m]
-    frequency_hz: float  #: f^ in use (nominal or detected), NaN before detection
+    frequency_hz: float  #: f^ in use (nominal, detected or tracked), NaN before detection
     next_event_sample: int  #: -1 when no further event is wanted
+    #: standard error of f^ [Hz] (tracking; NaN when f^ is not estimated online)
+    frequency_std_hz: float = math.nan
+    #: estimated df/dt [Hz/s] (tracking; NaN when f^ is not estimated online)
+    frequency_rate_hz_per_s: float = math.nan
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
@@ -105,6 +119,14 @@ def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gai
 
 #: After this many steps undone in a row the supervisor takes no more steps (holds).
 MAX_REVERTS_IN_A_ROW = 2
+#: Tracking: the uncertainty of a point of (T3) from a recursive step, as a fraction of
+#: the step |dk + j w dc|. A step is a fixed-point iteration on (T2) whose remaining
+#: error is |1 - rho| / |rho| of the step for a coupling known to rho (k^_a + j w c^_a
+#: over the real one); 0.3 stands for a coupling known to about 25 %.
+STEP_UNCERTAINTY = 0.3
+#: Tracking: the smallest uncertainty of a point of (T3), relative to |Z_i| (the
+#: resolution of one window's G^ (22)).
+POINT_RESOLUTION = 1e-4
 _new_decision = tuple.__new__
 
 
@@ -163,7 +185,33 @@ class Supervisor:
         self._passive_peak = 0.0
         #: First correction event that waited for a growing free response (this pair).
         self._growing_since: int | None = None
+        tracking = config.tracking
+        #: Tracking: f^ and its rate from x_a at every event, the pair retuned (T1)-(T3).
+        self._tracking = tracking.mode is TrackingMode.TRACK
+        self.frequency_std_hz = math.nan
+        self.frequency_rate_hz_per_s = math.nan
+        self._tracking_samples = max(8, round(tracking.window * fs))
+        #: The absorber model (T3) the pair is tuned from while tracking.
+        self._model: PhasorModel | None = None
+        if self._tracking:
+            self._model = PhasorModel.nominal(
+                self.k_hat, nominal.absorber_mass, self.c_hat,
+                mass_std=tracking.mass_uncertainty * nominal.absorber_mass,
+                delay_std=tracking.delay_uncertainty, band=tracking.band)
+        #: The models before the last step (undo) and of the step undone last.
+        self._undo_model: PhasorModel | None = None
+        self._reverted_model: PhasorModel | None = None
+        #: The frequency the pair in force was tuned at [Hz] (tracking).
+        self._tuned_at_hz = math.nan
+        #: (sample, f^ [Hz]) of the last estimate taken (tracking).
+        self._tracked_at: tuple[int, float] | None = None
+        #: The model and _tuned_at_hz before the event (refuse() restores them).
+        self._before_tracking: tuple[PhasorModel | None, float] = (None, math.nan)
+        #: The negative-gain family of (8) (tuning.branch; auto decides at the switch-on).
+        self._negative = config.tuning.branch is Branch.NEGATIVE
         self._history_length = self._needed_history()
+        if self._tracking:
+            self._history_length = max(self._history_length, self._tracking_samples)
         self.next_event_sample = min(self._dr_on_sample, self._monitor_spacing() - 1)
 
     # ----------------------------------------------------------------- sizes
@@ -182,6 +230,8 @@ class Supervisor:
     def _monitor_spacing(self) -> int:
         if math.isnan(self.frequency_hz):
             return self._detection_samples
+        if self._tracking:
+            return max(1, round(self.config.tracking.update_periods * self._period_samples()))
         return self._window_samples()
 
     @property
@@ -235,6 +285,7 @@ class Supervisor:
                                 f'{why} (asked again)', rms_p=math.nan, rms_a=math.nan,
                                 changed=True, final=True)
         self._before = self._snapshot()
+        self._before_tracking = (self._model, self._tuned_at_hz)
         # One pass over the new samples: the peak is NaN or inf if any sample is.
         peak_p = float(np.abs(xp[-since_last:]).max())
         peak = max(peak_p, float(np.abs(xa[-since_last:]).max()))
@@ -248,6 +299,7 @@ class Supervisor:
         if bound > 0 and peak > bound:
             return self._safety_stop(
                 sample, f'displacement {peak:.3g} m above the bound {bound:.3g} m')
+        tracking_note = self._track(sample, xa) if self._tracking else None
         self._free_assessment = None
         if self._free is not None and self.gain != 0 and self.enabled:
             self._free.update(sample, xp)
@@ -258,8 +310,83 @@ class Supervisor:
         if sample == self._dr_on_sample:
             return self._switch_on(sample, xp, xa)
         if sample == self._correction_sample:
-            return self._correct(sample, xp, xa)
-        return self._monitor(sample, xp, xa)
+            decision = self._correct(sample, xp, xa)
+        else:
+            decision = self._monitor(sample, xp, xa)
+        if self._tracking and tracking_note is None:
+            return self._retuned(decision)
+        return decision
+
+    # ----------------------------------------------------------------- tracking
+    def _track(self, sample: int, xa: np.ndarray) -> str | None:
+        """Estimate f^ and its rate from the newest x_a (T1); return why not, if not.
+
+        An estimate whose fit leaves more than ``tracking.max_residual`` of the amplitude
+        unexplained is not taken: the window holds more than one chirp (a free response
+        after a pair change, or a step of the excitation inside the window). f^ is then
+        carried on at the last rate taken until a window is explained again.
+        """
+        if self._tracked_at is not None:  # carry the last estimate on to this sample
+            last_sample, last_hz = self._tracked_at
+            rate = self.frequency_rate_hz_per_s if math.isfinite(
+                self.frequency_rate_hz_per_s) else 0.0
+            self.frequency_hz = last_hz + rate * (sample - last_sample) / self.sample_rate_hz
+        if xa.size < self._tracking_samples:
+            return 'frequency not tracked yet: the first window is not full'
+        data = xa[-self._tracking_samples:]
+        # The first estimate starts from the window's own spectral peak.
+        guess = self.frequency_hz if self._tracked_at is not None else None
+        try:
+            estimate = estimate_chirp(data, self.sample_rate_hz, guess)
+        except FrequencyError as err:
+            return f'frequency not tracked: {err}'
+        if not 0.0 < estimate.frequency_hz < 0.5 * self.sample_rate_hz:
+            return f'frequency not tracked: estimate {estimate.frequency_hz:.6g} Hz'
+        limit = self.config.tracking.max_residual
+        if not estimate.residual <= limit and self._tracked_at is not None:
+            return (f'frequency carried on: the chirp fit leaves {estimate.residual:.3g} of '
+                    f'the amplitude (> {limit:g})')
+        self._tracked_at = (sample, estimate.frequency_hz)
+        self.frequency_hz = estimate.frequency_hz
+        self.frequency_std_hz = estimate.std_error_hz
+        self.frequency_rate_hz_per_s = estimate.rate_hz_per_s
+        if self._free is not None:
+            self._free.set_frequency(self.frequency_hz)
+        return None
+
+    def _predicted_frequency(self) -> float:
+        """f^ extrapolated to the middle of the time until the next event [Hz]."""
+        rate = self.frequency_rate_hz_per_s
+        if not (self._tracking and math.isfinite(rate)):
+            return self.frequency_hz
+        ahead = 0.5 * self._monitor_spacing() / self.sample_rate_hz
+        return self.frequency_hz + rate * ahead
+
+    def _retuned(self, decision: Decision) -> Decision:
+        """``decision`` with the pair retuned (8) at the predicted f^ if f^ moved.
+
+        Only a DR that is on and the supervisor's own (not paused, not stopped), and
+        only when the decision did not set a pair itself (a step or an undo is tuned
+        at the predicted f^ already).
+        """
+        if (decision.pair_changed or self.gain == 0 or not self.enabled
+                or decision.state in (State.MANUAL, State.SAFETY_STOP)):
+            return decision
+        target = self._predicted_frequency()
+        moved = abs(target - self._tuned_at_hz)
+        tolerance = max(self.config.tracking.retune_tolerance * target,
+                        2.0 * self.frequency_std_hz)
+        if not moved > tolerance:
+            return decision
+        try:
+            gain, delay = self._tuned()
+        except ValueError:
+            return decision
+        self.gain, self.delay = gain, delay
+        return decision._replace(
+            gain=gain, delay=delay, pair_changed=True,
+            reason=f'{decision.reason}; retuned at f^ = {target:.6g} Hz '
+            f'(moved {moved * 1e3:.3g} mHz)')
 
     def _windows(self, xp: np.ndarray, xa: np.ndarray) -> tuple[float, float]:
         n = min(xp.size, self._window_samples())
@@ -295,6 +422,8 @@ class Supervisor:
                 return self._finish(sample, EventKind.DR_ON, State.INOPERABLE,
                                     f'cannot switch the DR on: {detected}',
                                     rms_p=rms(xp), rms_a=rms(xa))
+        if self.config.tuning.branch is Branch.AUTO:
+            self._negative = self._better_branch_is_negative()
         gain, delay = self._tuned()
         predicted = self._predicted_decay(gain, delay)
         if predicted is not None:
@@ -317,6 +446,21 @@ class Supervisor:
         return self._finish(sample, EventKind.DR_ON, state, reason, rms_p=rms_p,
                             rms_a=rms_a, changed=True)
 
+    def _better_branch_is_negative(self) -> bool:
+        """tuning.branch auto: whether g < 0 has the rightmost root of (5) further left.
+
+        Both families tune s = j w onto (7); the rest of the spectrum differs. Judged on
+        the nominal model for the pairs as applied (the hold's T/2 included); a pair
+        whose spectrum cannot be had counts as unstable. Ties keep the paper's g > 0.
+        """
+        abscissae = []
+        for negative in (False, True):
+            self._negative = negative
+            gain, delay = self._tuned()
+            sigma = self._nominal_model_abscissa(gain, delay)
+            abscissae.append(math.inf if sigma is None else sigma)
+        return abscissae[1] < abscissae[0]
+
     def _detect(self, signal: np.ndarray) -> str | None:
         """Detect f^ from ``signal``; return an error text instead of raising."""
         from .frequency import detect_frequency
@@ -329,7 +473,7 @@ class Supervisor:
         if not estimate.frequency_hz > 0:
             return f'frequency detection gave {estimate.frequency_hz} Hz'
         self.frequency_hz = float(estimate.frequency_hz)
-        if self._needed_history() > self._detection_samples:
+        if self._needed_history() > self._history_length:
             self.frequency_hz = math.nan
             msg = (f'detection.window {self.config.detection.window} s is shorter than '
                    f'{self.config.correction.cycles_per_window} cycles at '
@@ -338,11 +482,33 @@ class Supervisor:
         return None
 
     def _tuned(self) -> tuple[float, float]:
-        """(g_n, tau_n) from (8) with m^_a, k^, c^ and f^ (eq. 20)."""
+        """(g_n, tau_n) from (8) with m^_a, k^, c^ and f^ (eq. 20).
+
+        Tracking: from the model (T3) at the predicted f^, on the branch nearest the
+        delay in force (a wrap of the phase does not make tau jump by a period), with
+        the delay lengthened for the chirp: x_a(t - tau) lags by w tau - pi r tau^2, not
+        w tau, while f^ rises at r [Hz/s].
+        """
+        mass = self.config.nominal.absorber_mass
+        if self._tracking and self._model is not None:
+            frequency = self._predicted_frequency()
+            omega = 2.0 * math.pi * frequency
+            near = self.delay if self.gain != 0 else None
+            pair = pair_from_phasor(self._model.phasor(frequency), frequency,
+                                    negative=self._negative, near_delay=near)
+            rate = self.frequency_rate_hz_per_s if math.isfinite(
+                self.frequency_rate_hz_per_s) else 0.0
+            delay = pair.delay + math.pi * rate * pair.delay**2 / omega
+            self._tuned_at_hz = frequency
+            return float(pair.gain), float(delay)
+        if self._negative:
+            omega = 2.0 * math.pi * self.frequency_hz
+            phasor = complex(self.k_hat - mass * omega * omega, omega * self.c_hat)  # (12)
+            pair = pair_from_phasor(phasor, self.frequency_hz, negative=True)
+            return float(pair.gain), float(pair.delay)
         from .tuning import tuned_pair
 
-        pair = tuned_pair(self.config.nominal.absorber_mass, self.k_hat, self.c_hat,
-                          self.frequency_hz)
+        pair = tuned_pair(mass, self.k_hat, self.c_hat, self.frequency_hz)
         return float(pair.gain), float(pair.delay)
 
     def _interval_samples(self) -> int:
@@ -367,7 +533,7 @@ class Supervisor:
     def _correct(self, sample: int, xp: np.ndarray, xa: np.ndarray) -> Decision:
         config = self.config
         kind = EventKind.CORRECTION
-        if config.nominal.frequency_hz == 0:
+        if config.nominal.frequency_hz == 0 and not self._tracking:
             failure = self._detect(xa)
             if failure is not None:
                 self._correction_sample = sample + self._monitor_spacing()
@@ -381,6 +547,7 @@ class Supervisor:
         if rms_p < thresholds.lower:
             if self._undo is not None:  # the last step reached the floor: it stays
                 self._undo, self._reverts_in_a_row = None, 0
+                self._undo_model = None
             reason = f'RMS(x_p) {rms_p:.3g} m below the noise floor {thresholds.lower:.3g} m (32)'
             if self._steps_done:
                 self._correction_sample = None
@@ -422,6 +589,7 @@ class Supervisor:
                 f'mismatch {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
         undo, self._undo = self._undo, None
+        undo_model, self._undo_model = self._undo_model, None
         growth = config.safety.revert_growth
         if undo is not None and growth > 0 and rms_p > growth * undo[4]:
             # The steady residual after the step is larger than the one it was computed
@@ -430,6 +598,7 @@ class Supervisor:
             # again from fresh windows, unless this was the last step allowed or the
             # previous attempt was undone too.
             self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+            self._reverted_model, self._model = self._model, undo_model
             self.step -= 1
             self._growth.clear()
             self._restart_free_response(sample)
@@ -462,17 +631,25 @@ class Supervisor:
                 f'{thresholds.upper:.3g} (31)',
                 rms_p=rms_p, rms_a=rms_a)
         window = self._window_samples()
-        g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
-                                       self.frequency_hz)
         nominal = config.nominal
+        analysis_hz = self.frequency_hz
+        if self._model is not None:
+            # Tracking: G^ (22) at the window's centre frequency, and the step from the
+            # totals the model (T3) stands for there.
+            if math.isfinite(self.frequency_rate_hz_per_s):
+                analysis_hz -= self.frequency_rate_hz_per_s * 0.5 * window / self.sample_rate_hz
+            self.k_hat, self.c_hat = self._model.equivalent_totals(analysis_hz,
+                                                                   nominal.absorber_mass)
+        g_measured = measured_transfer(xa[-window:], xp[-window:], self.sample_rate_hz,
+                                       analysis_hz)
         if config.correction.strategy is Strategy.SINGLE_STEP:
             result = single_step(g_measured, self.gain, self.delay, nominal.absorber_mass,
                                  nominal.ground_stiffness, nominal.ground_damping,
-                                 self.frequency_hz)
+                                 analysis_hz)
         else:
             result = recursive_step(g_measured, self.k_hat, self.c_hat,
                                     nominal.absorber_stiffness, nominal.absorber_damping,
-                                    self.frequency_hz)
+                                    analysis_hz)
         values = (result.k_hat, result.c_hat, result.dk, result.dc)
         if not all(math.isfinite(v) for v in values):
             return self._finish(sample, kind, State.INOPERABLE,
@@ -488,15 +665,26 @@ class Supervisor:
                 f'step {relative_step:.3g} relative, below {thresholds.converged_step:.3g}',
                 rms_p=rms_p, rms_a=rms_a, g_measured=g_measured, dk=result.dk, dc=result.dc)
         previous = (self.k_hat, self.c_hat)
+        previous_model = self._model
         self.k_hat, self.c_hat = result.k_hat, result.c_hat  # (18)
+        if self._model is not None:  # the step's point of (T3), and the model refitted
+            omega = 2.0 * math.pi * analysis_hz
+            phasor = complex(result.k_hat - nominal.absorber_mass * omega * omega,
+                             omega * result.c_hat)  # (12) with the corrected totals
+            step = complex(result.dk, omega * result.dc)
+            self._model = self._model.with_point(PhasorPoint(
+                analysis_hz, phasor, max(STEP_UNCERTAINTY * abs(step),
+                                         POINT_RESOLUTION * abs(phasor))))
         try:
             gain, delay = self._tuned()  # (20)
         except ValueError as err:
             self.k_hat, self.c_hat = previous
+            self._model = previous_model
             return self._finish(sample, kind, State.INOPERABLE, f'cannot retune: {err}',
                                 rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
                                 dk=result.dk, dc=result.dc)
         self._undo = (*previous, self.gain, self.delay, rms_p)
+        self._undo_model = previous_model
         self.gain, self.delay = gain, delay
         self.step += 1
         self._taken += 1
@@ -576,6 +764,8 @@ class Supervisor:
         # The pair before the step held without diverging: go back to it, take no more.
         self._undo = None
         self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+        self._reverted_model, self._model = self._model, self._undo_model
+        self._undo_model = None
         self.step -= 1
         self._growth.clear()
         self._restart_free_response(sample)
@@ -606,6 +796,7 @@ class Supervisor:
         self._stop_pending = None
         self._before = None
         self._undo = None
+        self._undo_model = None
         self._dr_on_sample = None
         self._correction_sample = None
         self._growth.clear()
@@ -722,12 +913,15 @@ class Supervisor:
         (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
          self.step, self._taken, self._steps_done, self._reverts_in_a_row) = self._before
         self._before = None
+        self._model, self._tuned_at_hz = self._before_tracking
         if decision.state is State.REVERTED:  # the step stays in force: check it again
             self._undo = self._reverted
+            self._undo_model = self._reverted_model
             if self._correction_sample is None:
                 self._correction_sample = decision.sample + self._interval_samples()
         else:
             self._undo = None  # a refused step was never in force
+            self._undo_model = None
         if decision.kind is EventKind.DR_ON:
             self._correction_sample = None  # no corrections of a DR that is not on
         self.state = State.HOLDING
@@ -770,4 +964,5 @@ class Supervisor:
         return _new_decision(Decision, (
             sample, sample / self.sample_rate_hz, kind, state, reason, self.step, self.gain,
             self.delay, self.enabled, changed, self.k_hat, self.c_hat, dk, dc, g_measured,
-            rms_p, rms_a, self.frequency_hz, next_event))
+            rms_p, rms_a, self.frequency_hz, next_event, self.frequency_std_hz,
+            self.frequency_rate_hz_per_s))

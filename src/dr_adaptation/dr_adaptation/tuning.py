@@ -189,6 +189,50 @@ def tuned_pair_branches(mass: float, stiffness: float, damping: float,
             for index in range(smallest, smallest + count)]
 
 
+def pair_from_phasor(phasor: complex, frequency_hz: float, *, negative: bool = False,
+                     near_delay: float | None = None) -> TunedPair:
+    """Return the pair (g, tau) with g exp(-j w tau) = ``phasor``, eq. (8) in phasor form.
+
+    (8) asks for g e^{-j w tau} = (k - m w^2) + j w c. Two families of pairs give one
+    phasor Z: the positive gain g = |Z| with w tau = -arg Z + 2 pi l (the paper's), and
+    the negative gain g = -|Z| with the delay half a period away, w tau = pi - arg Z +
+    2 pi l. Both put s = j w on (7); they differ in the rest of the spectrum (5).
+
+    Parameters
+    ----------
+    phasor : complex
+        Z [N/m], finite.
+    frequency_hz : float
+        f [Hz], > 0.
+    negative : bool
+        Take the negative-gain family.
+    near_delay : float, optional
+        Take the branch l whose delay is nearest this one [s] (tracking keeps tau
+        continuous when arg Z wraps); by default the smallest positive delay.
+
+    Returns
+    -------
+    TunedPair
+        tau > 0 always (a branch with tau <= 0 is never returned).
+    """
+    frequency_hz = _positive('frequency_hz', frequency_hz, 'Hz')
+    z = complex(phasor)
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+        msg = f'phasor must be a finite complex number [N/m] (got {z})'
+        raise TuningError(msg)
+    omega = 2.0 * math.pi * frequency_hz
+    magnitude = abs(z)
+    angle = -math.atan2(z.imag, z.real) + (math.pi if negative else 0.0)  # w tau mod 2 pi
+    period = 2.0 * math.pi / omega
+    smallest = (angle % (2.0 * math.pi)) / omega
+    if smallest <= 0.0:
+        smallest += period
+    delay = smallest
+    if near_delay is not None and math.isfinite(near_delay):
+        delay = smallest + max(0, round((near_delay - smallest) / period)) * period
+    return TunedPair(-magnitude if negative else magnitude, delay)
+
+
 def equivalent_stiffness_damping(mass: float, gain: float, delay: float,
                                  frequency_hz: float) -> EquivalentStiffnessDamping:
     """Compute the absorber totals for which (8) gives the pair (g, tau), eqs. (13, 14).
