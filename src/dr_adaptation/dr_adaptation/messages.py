@@ -39,6 +39,8 @@ def decision_to_status(decision: Decision, sample_rate_hz: float, message_type: 
     msg.g_re, msg.g_im = decision.g_measured.real, decision.g_measured.imag
     msg.rms_x_p, msg.rms_x_a = decision.rms_x_p, decision.rms_x_a
     msg.frequency_hz = decision.frequency_hz
+    msg.frequency_std_hz = decision.frequency_std_hz
+    msg.frequency_rate_hz_per_s = decision.frequency_rate_hz_per_s
     return msg
 
 
@@ -51,7 +53,8 @@ def start_status(next_event_sample: int, state: State, reason: str, message_type
     msg.next_event_sample = next_event_sample
     msg.event = EVENT_START
     msg.enabled = True
-    for name in ('dk', 'dc', 'g_re', 'g_im', 'rms_x_p', 'rms_x_a'):
+    for name in ('dk', 'dc', 'g_re', 'g_im', 'rms_x_p', 'rms_x_a', 'frequency_std_hz',
+                 'frequency_rate_hz_per_s'):
         setattr(msg, name, math.nan)
     for name, value in fields.items():
         setattr(msg, name, value)
@@ -70,4 +73,6 @@ def status_to_decision(msg: Any, sample_rate_hz: float) -> Decision | None:
         k_hat=float(msg.k_hat), c_hat=float(msg.c_hat), dk=float(msg.dk), dc=float(msg.dc),
         g_measured=complex(float(msg.g_re), float(msg.g_im)), rms_x_p=float(msg.rms_x_p),
         rms_x_a=float(msg.rms_x_a), frequency_hz=float(msg.frequency_hz),
-        next_event_sample=int(msg.next_event_sample))
+        next_event_sample=int(msg.next_event_sample),
+        frequency_std_hz=float(getattr(msg, 'frequency_std_hz', math.nan)),
+        frequency_rate_hz_per_s=float(getattr(msg, 'frequency_rate_hz_per_s', math.nan)))

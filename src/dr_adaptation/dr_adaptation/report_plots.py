@@ -34,6 +34,8 @@ class PlotRun(NamedTuple):
     x_a: NDArray[np.float64]  #: [m]
     decisions: Sequence[Decision]
     window_samples: int  #: RMS window (3 excitation cycles) [samples]
+    #: The true excitation frequency at each sample [Hz], when the scenario is known.
+    excitation_hz: NDArray[np.float64] | None = None
 
 
 def plot_overlay(path: Path, runs: Sequence[PlotRun]) -> Path:
@@ -72,8 +74,12 @@ def _steps(decisions: Sequence[Decision], end: float, name: str) -> tuple[list[f
 
 
 def plot_adaptation(path: Path, runs: Sequence[PlotRun]) -> Path:
-    """k^ and c^, g and tau, dk and dc of each correction, and the state, against time."""
-    fig, axes = plt.subplots(6, 1, figsize=(10, 14), sharex=True)
+    """k^ and c^, g and tau, dk and dc of each correction, f^, and the state, against time.
+
+    The frequency panel shows f^ of every decision (with +/- its standard error when
+    it was tracked) and, when known, the true excitation frequency.
+    """
+    fig, axes = plt.subplots(7, 1, figsize=(10, 16), sharex=True)
     labels = [('k_hat', 'k^ [N/m]', 1.0), ('c_hat', 'c^ [N s/m]', 1.0),
               ('gain', 'g [N/m]', 1.0), ('delay', 'tau [ms]', 1e3)]
     twin = axes[4].twinx()
@@ -89,15 +95,27 @@ def plot_adaptation(path: Path, runs: Sequence[PlotRun]) -> Path:
                      mfc='none', label=f'{run.label}: dk [N/m]')
         twin.plot([d.time for d in steps], [d.dc for d in steps], 'x', color=color,
                   label=f'{run.label}: dc [N s/m]')
+        estimated = [d for d in run.decisions if math.isfinite(d.frequency_hz)]
+        frequency = np.array([d.frequency_hz for d in estimated])
+        error = np.array([d.frequency_std_hz for d in estimated])
+        at = [d.time for d in estimated]
+        axes[5].plot(at, frequency, '.', ms=2, color=color, label=f'{run.label}: f^')
+        if np.any(np.isfinite(error)):
+            axes[5].fill_between(at, frequency - error, frequency + error, color=color,
+                                 alpha=0.3, lw=0)
+        if run.excitation_hz is not None and run.time.size:
+            axes[5].plot(run.time, run.excitation_hz, '-', lw=0.8, color=color, alpha=0.6,
+                         label=f'{run.label}: true f')
         times, values = _steps(run.decisions, end, 'state')
-        axes[5].step(times, values, where='post', color=color, label=run.label)
+        axes[6].step(times, values, where='post', color=color, label=run.label)
     for ax, (_, label, _) in zip(axes[:4], labels, strict=True):
         ax.set_ylabel(label)
     axes[4].set_ylabel('dk [N/m] (o)')
     twin.set_ylabel('dc [N s/m] (x)')
-    axes[5].set_yticks([s.value for s in State], [s.name.lower() for s in State], fontsize=7)
-    axes[5].set_ylabel('state')
-    axes[5].set_xlabel('time [s]')
+    axes[5].set_ylabel('f^ [Hz]')
+    axes[6].set_yticks([s.value for s in State], [s.name.lower() for s in State], fontsize=7)
+    axes[6].set_ylabel('state')
+    axes[6].set_xlabel('time [s]')
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc='upper right', fontsize=7)

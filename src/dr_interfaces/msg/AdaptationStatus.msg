@@ -76,3 +76,10 @@ float64 rms_x_a
 
 # Excitation frequency used, Hz (detected from the response, or the nominal one).
 float64 frequency_hz
+
+# Standard error of frequency_hz, Hz (tracking; NaN when it is not estimated online).
+float64 frequency_std_hz
+
+# Estimated rate of change of the excitation frequency, Hz/s (tracking; NaN when it is
+# not estimated online).
+float64 frequency_rate_hz_per_s
