@@ -6,7 +6,8 @@ import subprocess
 import sys
 
 CORE = [
-    'dr_plant_sim.config', 'dr_plant_sim.plant', 'dr_plant_sim.discretize',
+    'dr_plant_sim.config', 'dr_plant_sim.excitation', 'dr_plant_sim.plant',
+    'dr_plant_sim.discretize',
     'dr_plant_sim.sampled', 'dr_plant_sim.batch',
     'dr_controller.config', 'dr_controller.parameters', 'dr_controller.delay_law',
     'dr_adaptation.config', 'dr_adaptation.tuning', 'dr_adaptation.spectrum',

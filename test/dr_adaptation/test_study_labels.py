@@ -184,3 +184,16 @@ def test_the_slack_lengthens_the_run_by_whole_intervals():
     assert timing.duration == pytest.approx(13.0 + 7 * 5.0 + 2 * window, abs=0.001)
     assert case_timing(plain, interval, frequency, 3).duration == pytest.approx(
         math.ceil((13.0 + 5 * 5.0 + 2 * window) / 10.0) * 10.0)
+
+
+def test_a_case_is_harmonic_whatever_the_base_scenario_drifts():
+    from dr_adaptation.study.family import case_scenario, draw_case
+
+    config = paper_family()
+    inputs, noise_seed = draw_case(config, 0, 0)
+    drifting = yaml.safe_load((CONFIG / 'paper_sim.yaml').read_text())
+    excitation = drifting['plant_sim']['ros__parameters']['excitation']
+    excitation['frequency_profile'] = {'times': [25.0, 45.0], 'frequencies_hz': [7.5, 8.5]}
+    scenario = case_scenario(drifting, config, inputs, noise_seed, None, 0)
+    assert scenario.plant.excitation.is_constant
+    assert scenario.plant.excitation.frequency_profile.times == ()

@@ -20,7 +20,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import PlantSimConfig
-from .discretize import ExcitationBasis, SampledMap, excitation_samples, sampled_map
+from .discretize import (
+    ExcitationBasis,
+    SampledMap,
+    excitation_samples,
+    knot_interval_responses,
+    profile_excitation_samples,
+    sampled_map,
+)
+from .excitation import frequency_profile
 from .sampled import SimulationError
 
 FloatArray = NDArray[np.float64]
@@ -103,22 +111,33 @@ class BatchSampledPlant:
         self._delay_samples = np.array([m.delay_samples for m in self._maps], dtype=np.int64)
         self._uniform_delay = bool((self._delay_samples == self._delay_samples[0]).all())
         self._history = int(self._delay_samples.max()) + 2
-        # The excitation is evaluated once per distinct (a, f_0, rho): scenarios that
-        # share it (the usual case) share its sines and cosines.
-        excitation = np.array(
-            [
-                (e.amplitude, e.frequency_hz, e.sweep_rate_hz_per_s)
-                for e in (c.excitation for c in configs)
-            ]
-        )
-        distinct, inverse = np.unique(excitation, axis=0, return_inverse=True)
-        self._amplitude, self._frequency, self._sweep = distinct.T.copy()
+        # The excitation is evaluated once per distinct excitation: scenarios that share
+        # it (the usual case) share its sines and cosines. One-segment ones (constant or
+        # a sweep) are evaluated together, frequency profiles one by one.
+        excitations = [c.excitation for c in configs]
+        distinct = list(dict.fromkeys(excitations))
+        column = {e: i for i, e in enumerate(distinct)}
+        self._n_excitations = len(distinct)
         self._excitation_index: NDArray[np.intp] | None = None
         if 1 < len(distinct) < n_scen:
-            self._excitation_index = inverse.reshape(-1)
-        elif len(distinct) == n_scen:
-            # All distinct: keep the scenarios' own order (np.unique sorted them).
-            self._amplitude, self._frequency, self._sweep = excitation.T.copy()
+            self._excitation_index = np.array([column[e] for e in excitations], dtype=np.intp)
+        single = [i for i, e in enumerate(distinct) if not e.frequency_profile.times]
+        self._single_columns = np.array(single, dtype=np.intp)
+        self._all_single = len(single) == len(distinct)
+        self._amplitude = np.array([distinct[i].amplitude for i in single])
+        self._frequency = np.array([distinct[i].frequency_hz for i in single])
+        self._sweep = np.array([distinct[i].sweep_rate_hz_per_s for i in single])
+        self._profiles = [(i, e.amplitude, frequency_profile(e))
+                          for i, e in enumerate(distinct) if e.frequency_profile.times]
+        # Intervals with a frequency knot strictly inside: their exact excitation
+        # response is added after the step (their Hermite inputs are zero).
+        knots: dict[int, list[tuple[int, FloatArray]]] = {}
+        for s, config in enumerate(configs):
+            if config.excitation.frequency_profile.times:
+                for k, response in knot_interval_responses(config).items():
+                    knots.setdefault(k, []).append((s, response))
+        self._knot_responses = knots
+        self._knot_samples = sorted(knots)
         self._gain_scale = np.array([c.actuator.gain_scale for c in configs])
         self._max_force = np.array([c.actuator.max_force for c in configs])
         self._limited = self._max_force > 0.0
@@ -148,6 +167,8 @@ class BatchSampledPlant:
         self._saturations = np.zeros(n_scen, dtype=np.int64)
         self._chunk_start = 0
         self._chunk_end = 0
+        self._knot_index = 0
+        self._next_knot = self._knot_samples[0] if self._knot_samples else -1
         if self._n_samples > 0:
             self._load_chunk(0)
             self._set_inputs(0)
@@ -169,8 +190,22 @@ class BatchSampledPlant:
                 count,
                 inputs_axis=1,
             )
-            parts.append(samples.inputs)  # (count, n_inputs, distinct excitations)
-            forces.append(samples.force)
+            inputs, force = samples.inputs, samples.force
+            if not self._all_single:
+                # (count, n_inputs, distinct excitations): the profiles' columns apart
+                whole = np.zeros((count, basis.n_inputs, self._n_excitations))
+                whole_force = np.zeros((count, self._n_excitations))
+                whole[:, :, self._single_columns] = inputs
+                whole_force[:, self._single_columns] = force
+                for index, amplitude, profile in self._profiles:
+                    own = profile_excitation_samples(amplitude, profile, self._period,
+                                                     first, count)
+                    whole_force[:, index] = own.force
+                    if basis is ExcitationBasis.HERMITE:  # zero in the oscillator's
+                        whole[:, :, index] = own.inputs
+                inputs, force = whole, whole_force
+            parts.append(inputs)  # (count, n_inputs, distinct excitations)
+            forces.append(force)
         self._inputs = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
         force = forces[0]  # a sin(phi(t_k)): the same from every basis
         if self._excitation_index is not None:
@@ -268,6 +303,13 @@ class BatchSampledPlant:
         self._early = early
         self._late = late
         np.einsum('nks,ks->ns', self._matrix, w, out=self._outputs[current])
+        if k == self._next_knot:
+            out = self._outputs[current]
+            for s, response in self._knot_responses[k]:
+                out[:, s] += response
+            self._knot_index += 1
+            knots = self._knot_samples
+            self._next_knot = knots[self._knot_index] if self._knot_index < len(knots) else -1
         self._current = 1 - current
         k += 1
         self._sample = k

@@ -11,7 +11,6 @@ dotted field and the allowed range.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Literal
@@ -97,29 +96,82 @@ class AbsorberConfig(Frozen):
         return self.damping + self.ground_damping
 
 
+class FrequencyProfileConfig(Frozen):
+    """Knots (T_i, F_i) of a piecewise-linear excitation frequency (empty: none).
+
+    With ``frequency_hz`` = f_0 the instantaneous frequency runs through the knots
+    (0, f_0), (T_1, F_1), ..., (T_n, F_n) in straight lines and stays F_n after T_n; the
+    phase is continuous (a step is two knots close together). See
+    :mod:`dr_plant_sim.excitation`.
+    """
+
+    #: T_1 .. T_n [s]: knot times of the excitation frequency profile, > 0 and strictly
+    #: increasing (the profile starts from excitation.frequency_hz at t = 0); empty: none.
+    times: tuple[Positive, ...] = ()
+    #: F_1 .. F_n [Hz]: the excitation frequency at each knot time, > 0; linear between
+    #: knots, F_n after the last; one per knot time.
+    frequencies_hz: tuple[Positive, ...] = ()
+
+    @model_validator(mode='after')
+    def _knots(self) -> FrequencyProfileConfig:
+        if len(self.frequencies_hz) != len(self.times):
+            msg = ('times and frequencies_hz must have the same length, one frequency per '
+                   f'knot time (got {len(self.times)} and {len(self.frequencies_hz)})')
+            raise ValueError(msg)
+        for i in range(1, len(self.times)):
+            if not self.times[i] > self.times[i - 1]:
+                msg = (f'times must strictly increase (times[{i}] = {self.times[i]} s '
+                       f'after times[{i - 1}] = {self.times[i - 1]} s); a step is two '
+                       'knots a short time apart')
+                raise ValueError(msg)
+        return self
+
+
 class ExcitationConfig(Frozen):
     """Harmonic force f(t) = amplitude sin(phi(t)) on the primary [N].
 
-    phi(t) = 2 pi (frequency_hz t + sweep_rate_hz_per_s t^2 / 2): a constant frequency
-    when the sweep rate is 0, else a linear sweep (physics reference Appendix A).
+    phi(t) = 2 pi int_0^t f_i with a piecewise-linear instantaneous frequency f_i that
+    starts from ``frequency_hz`` at t = 0: constant; a linear sweep f_0 + rho t
+    (``sweep_rate_hz_per_s``, physics reference Appendix A); or through the knots of
+    ``frequency_profile``. One representation serves all three:
+    :mod:`dr_plant_sim.excitation`.
     """
 
     #: Amplitude a [N] of the harmonic force f(t) = a sin(phi(t)) on the primary (eq. 1b).
     amplitude: Finite = 2.0
-    #: f_0 [Hz]: the real excitation frequency (at t = 0 when the frequency sweeps).
+    #: f_0 [Hz]: the real excitation frequency at t = 0 (for ever unless it sweeps or
+    #: frequency_profile has knots).
     frequency_hz: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 7.5
     #: rho [Hz/s]: rate of a linear sweep, f(t) = f_0 + rho t (Appendix A); 0 = constant.
+    #: Shorthand for a one-segment profile; must be 0 when frequency_profile has knots.
     sweep_rate_hz_per_s: Finite = 0.0
+    #: Knots of a piecewise-linear excitation frequency from frequency_hz at t = 0.
+    frequency_profile: FrequencyProfileConfig = FrequencyProfileConfig()
+
+    @model_validator(mode='after')
+    def _one_kind_of_drift(self) -> ExcitationConfig:
+        if self.frequency_profile.times and self.sweep_rate_hz_per_s != 0.0:
+            msg = ('sweep_rate_hz_per_s must be 0 when frequency_profile has knots (got '
+                   f'{self.sweep_rate_hz_per_s} Hz/s): write the sweep as knots instead')
+            raise ValueError(msg)
+        return self
+
+    @property
+    def is_constant(self) -> bool:
+        """True when the frequency is frequency_hz for ever."""
+        return self.sweep_rate_hz_per_s == 0.0 and not self.frequency_profile.times
 
     def frequency_at(self, time_s: float) -> float:
         """Instantaneous frequency at ``time_s`` [Hz]."""
-        return self.frequency_hz + self.sweep_rate_hz_per_s * time_s
+        from .excitation import instantaneous_frequency_hz
+
+        return float(instantaneous_frequency_hz(self, time_s))
 
     def phase_at(self, time_s: float) -> float:
         """Phase phi(t) [rad]."""
-        return 2.0 * math.pi * (
-            self.frequency_hz * time_s + 0.5 * self.sweep_rate_hz_per_s * time_s * time_s
-        )
+        from .excitation import excitation_phase
+
+        return float(excitation_phase(self, time_s))
 
 
 class ActuatorConfig(Frozen):

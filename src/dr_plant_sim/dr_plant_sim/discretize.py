@@ -20,7 +20,7 @@ Psi(h) = int_0^h e^{A sigma} d sigma,
 and Van Loan's identity gives both from matrix exponentials:
 ``expm([[A, B], [0, 0]] h) = [[e^{A h}, Psi(h) B], [0, I]]``.
 
-**Constant excitation frequency** (``sweep_rate_hz_per_s == 0``). Over the interval
+**Constant excitation frequency** (``ExcitationConfig.is_constant``). Over the interval
 f(t_k + s) = a sin(phi_k + w s), the output of the oscillator v = [cos, sin] of the phase,
 ``v' = W v`` with W = [[0, -w], [w, 0]], v(0) = [cos phi_k, sin phi_k]. The augmented
 system [z; v]' = [[A, a B_f e_2^T], [0, W]] [z; v] is linear and autonomous, so
@@ -31,29 +31,40 @@ is exact: Gamma_osc [cos phi_k, sin phi_k] is the excitation's exact contributio
 phase phi_k = phi(t_k) is evaluated directly for every sample (no rotation recursion,
 so no drift).
 
-**Frequency sweep** (``sweep_rate_hz_per_s != 0``). The chirp is not the output of a
+**Drifting frequency** (a sweep or a frequency profile: the piecewise-linear f_i of
+:mod:`.excitation`, phi quadratic on each segment). The chirp is not the output of a
 fixed linear oscillator, so over each interval f is replaced by its quintic Hermite
 interpolant p(sigma), sigma = s / T in [0, 1], matching f, f' and f'' at both ends
-(computed in closed form from phi, phi' = 2 pi (f_0 + rho t), phi'' = 2 pi rho). With
-p(sigma) = sum_i c_i sigma^i and c = H d, d = [f_k, T f'_k, T^2 f''_k, f_{k+1},
-T f'_{k+1}, T^2 f''_{k+1}] (H the inverse of the Hermite conditions), the response to
-each monomial is exact from one Van Loan exponential with a nilpotent chain
+(computed in closed form from the segment's phi, phi' = 2 pi f_i, phi'' = 2 pi r_j;
+at a knot on the sample grid each interval takes the one-sided values of its own
+segment). With p(sigma) = sum_i c_i sigma^i and c = H d, d = [f_k, T f'_k, T^2 f''_k,
+f_{k+1}, T f'_{k+1}, T^2 f''_{k+1}] (H the inverse of the Hermite conditions), the
+response to each monomial is exact from one Van Loan exponential with a nilpotent chain
 v_i' = v_{i+1} / T (so v(0) = e_i gives v_0(s) = (s / T)^i / i!):
 
     expm([[A, B_f e_0^T], [0, J / T]] T) = [[Phi, X], [0, e^{J}]],
     int_0^T e^{A (T - s)} B_f sigma^i ds = i! X e_i,   Gamma_hermite = [i! X e_i]_i H.
 
-The simulator then integrates exactly the plant driven by the piecewise quintic p. The
-Hermite remainder bounds the force error:
+An interval with a knot strictly inside (where f'' jumps and no polynomial fits f) is
+split at its knots: its excitation response is the exact composition
+``sum_j e^{A (t_{k+1} - s_{j+1})} Gamma_hermite(h_j) d_j`` over the sub-intervals
+[s_j, s_{j+1}] of lengths h_j, each within one segment, computed once per configuration
+(:func:`knot_interval_responses`); the sampled plant adds it to that one step, whose
+Hermite inputs are zero.
 
-    |f - p| <= (T / 2)^6 / 6! max |f^(6)|,
+The simulator then integrates exactly the plant driven by the piecewise quintic p. The
+Hermite remainder bounds the force error on every (sub-)interval of length h:
+
+    |f - p| <= (h / 2)^6 / 6! max |f^(6)|,
     |f^(6)| <= a (w^6 + 15 w^4 beta + 45 w^2 beta^2 + 15 beta^3),
 
-with w = max |phi'| over the interval and beta = |phi''| = 2 pi |rho| (the bound is the
-6th Taylor coefficient of exp(w s + beta s^2 / 2), phi''' = 0). For a slow sweep this is
-a relative force error of about (w T)^6 / 46080: 2.5e-13 at 7.5 Hz and 1 kHz,
-2e-8 at 50 Hz. The state error is the plant's response to that input error, so it is
-bounded by the same figure times the L1 norm of the plant's impulse response.
+with w = max |phi'| over the interval and beta = |phi''| = 2 pi |r_j| (the bound is the
+6th Taylor coefficient of exp(w s + beta s^2 / 2), phi''' = 0 within a segment). For a
+slow drift this is a relative force error of about (w T)^6 / 46080: 2.5e-13 at 7.5 Hz
+and 1 kHz, 2e-8 at 50 Hz; a 2 % step of 7.5 Hz taken in 1 ms (beta = 942 rad/s^2)
+still gives under 2e-12 of a. The state error is the plant's response to that input
+error, so it is bounded by the same figure times the L1 norm of the plant's impulse
+response.
 
 All matrices are computed once per configuration. One step of the simulator is one
 matrix-vector product with the augmented matrix ``[Phi, Gamma_f, Gamma_a, Gamma_b]``
@@ -71,6 +82,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .config import ExcitationConfig, PlantSimConfig
+from .excitation import FrequencyProfile, PhaseDerivatives, frequency_profile
 from .plant import second_order_model, state_space
 
 FloatArray = NDArray[np.float64]
@@ -242,8 +254,8 @@ def hermite_input(a: FloatArray, b_f: FloatArray, sample_period: float) -> Float
 
 
 def default_basis(excitation: ExcitationConfig) -> ExcitationBasis:
-    """Exact oscillator for a constant frequency, Hermite for a sweep."""
-    if excitation.sweep_rate_hz_per_s == 0.0:
+    """Exact oscillator for a constant frequency, Hermite for a sweep or a profile."""
+    if excitation.is_constant:
         return ExcitationBasis.OSCILLATOR
     return ExcitationBasis.HERMITE
 
@@ -265,10 +277,11 @@ def sampled_map(config: PlantSimConfig, basis: ExcitationBasis | None = None) ->
     if basis is None:
         basis = default_basis(config.excitation)
     excitation = config.excitation
-    if basis is ExcitationBasis.OSCILLATOR and excitation.sweep_rate_hz_per_s != 0.0:
+    if basis is ExcitationBasis.OSCILLATOR and not excitation.is_constant:
         msg = (
             'the oscillator basis is exact only for a constant frequency '
-            f'(excitation.sweep_rate_hz_per_s = {excitation.sweep_rate_hz_per_s})'
+            f'(excitation.sweep_rate_hz_per_s = {excitation.sweep_rate_hz_per_s}, '
+            f'excitation.frequency_profile.times = {list(excitation.frequency_profile.times)})'
         )
         raise ValueError(msg)
     ss = state_space(second_order_model(config.primary, config.absorber))
@@ -351,3 +364,106 @@ def excitation_samples(
         axis=inputs_axis,
     )
     return ExcitationSamples(value[:-1].copy(), inputs)
+
+
+def _hermite_data(amplitude: float, start: PhaseDerivatives, end: PhaseDerivatives,
+                  length: ArrayLike) -> FloatArray:
+    """Hermite data [f, h f', h^2 f''] at both ends of intervals of length h (axis -1: 6)."""
+    h = np.asarray(length, dtype=float)
+    columns = []
+    for phase, rate, accel in (start, end):
+        sin, cos = np.sin(phase), np.cos(phase)
+        columns += [amplitude * sin, h * amplitude * rate * cos,
+                    h * h * amplitude * (accel * cos - rate * rate * sin)]
+    return np.stack(np.broadcast_arrays(*columns), axis=-1)
+
+
+def knot_intervals(profile: FrequencyProfile, sample_period: float) -> NDArray[np.intp]:
+    """Sample intervals k with a knot strictly inside (t_k, t_{k+1}), sorted, distinct.
+
+    A knot within a relative 1e-9 of a sample time counts as on the grid (no split).
+    """
+    position = profile.knots / sample_period
+    nearest = np.round(position)
+    inside = np.abs(position - nearest) > _SPLIT_TOLERANCE * np.maximum(1.0, nearest)
+    return np.unique(np.floor(position[inside]).astype(np.intp))
+
+
+def interval_response(a: FloatArray, b_f: FloatArray, amplitude: float,
+                      profile: FrequencyProfile, start: float, end: float) -> FloatArray:
+    """int_start^end e^{A (end - s)} B_f f(s) ds, split at the profile's knots.
+
+    Each sub-interval lies in one segment and is integrated through its quintic Hermite
+    interpolant (the accuracy of the module docstring).
+
+    Returns
+    -------
+    ndarray, (N,)
+        The state the excitation alone puts into the plant over [start, end].
+    """
+    knots = profile.knots
+    cuts = [start, *knots[(knots > start) & (knots < end)].tolist(), end]
+    response = np.zeros(a.shape[0])
+    for left, right in zip(cuts[:-1], cuts[1:], strict=False):
+        h = right - left
+        segment = np.full(2, profile.segment(0.5 * (left + right)))
+        derivs = profile.derivatives(np.array([left, right]), segment)
+        data = _hermite_data(amplitude, PhaseDerivatives(*(d[0] for d in derivs)),
+                             PhaseDerivatives(*(d[1] for d in derivs)), h)
+        response = scipy.linalg.expm(a * h) @ response + hermite_input(a, b_f, h) @ data
+    return response
+
+
+def knot_interval_responses(config: PlantSimConfig) -> dict[int, FloatArray]:
+    """Exact excitation response of each sample interval with a knot strictly inside.
+
+    Returns
+    -------
+    dict
+        k -> ``int_{t_k}^{t_{k+1}} e^{A (t_{k+1} - s)} B_f f(s) ds`` (N,) for the
+        intervals of :func:`knot_intervals` within the run (empty for a sweep or a
+        constant frequency).
+    """
+    excitation = config.excitation
+    profile = frequency_profile(excitation)
+    period = config.sample_period
+    intervals = [int(k) for k in knot_intervals(profile, period) if k < config.n_samples]
+    if not intervals:
+        return {}
+    ss = state_space(second_order_model(config.primary, config.absorber))
+    return {k: interval_response(ss.a, ss.b_f, excitation.amplitude, profile, k * period,
+                                 (k + 1) * period)
+            for k in intervals}
+
+
+def profile_excitation_samples(amplitude: float, profile: FrequencyProfile,
+                               sample_period: float, first: int,
+                               count: int) -> ExcitationSamples:
+    """Force and Hermite inputs of samples ``first .. first + count - 1`` of one profile.
+
+    Interval k takes both ends' phi, phi', phi'' in its own segment (the one holding
+    its midpoint). The inputs of an interval with a knot strictly inside
+    (:func:`knot_intervals`) are zero: its response comes from
+    :func:`knot_interval_responses`. For a one-segment profile (a sweep) the values are
+    those of :func:`excitation_samples`, bit for bit.
+
+    Returns
+    -------
+    ExcitationSamples
+        ``force`` (count,) and ``inputs`` (count, 6).
+    """
+    index = np.arange(first, first + count + 1, dtype=float)
+    time = index * sample_period
+    if profile.n_segments == 1:
+        segment = np.zeros(count, dtype=np.intp)
+    else:
+        segment = profile.segment(0.5 * (time[:-1] + time[1:]))
+    start = profile.derivatives(time[:-1], segment)
+    end = profile.derivatives(time[1:], segment)
+    inputs = _hermite_data(amplitude, start, end, sample_period)
+    force = amplitude * np.sin(start.phase)
+    if profile.n_segments > 1:
+        knots = knot_intervals(profile, sample_period)
+        local = knots[(knots >= first) & (knots < first + count)] - first
+        inputs[local] = 0.0
+    return ExcitationSamples(force, inputs)

@@ -28,7 +28,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import PlantSimConfig
-from .discretize import SampledMap, excitation_samples, sampled_map
+from .discretize import (
+    ExcitationBasis,
+    SampledMap,
+    excitation_samples,
+    knot_interval_responses,
+    profile_excitation_samples,
+    sampled_map,
+)
+from .excitation import frequency_profile
 
 FloatArray = NDArray[np.float64]
 
@@ -92,6 +100,11 @@ class SampledPlant:
         self._noise_std = config.sensor.noise_std
         self._resolution = config.sensor.resolution
         self._tail = self._n_states + self._n_inputs
+        self._profile = frequency_profile(config.excitation)
+        # Intervals with a frequency knot strictly inside: their excitation response is
+        # added after the step (their Hermite inputs are zero), see discretize.
+        self._knot_responses = knot_interval_responses(config)
+        self._knot_samples = sorted(self._knot_responses)
         self.reset()
 
     # -- life cycle -----------------------------------------------------------------
@@ -115,6 +128,8 @@ class SampledPlant:
         self._saturations = 0
         self._chunk_start = 0
         self._chunk_end = 0
+        self._knot_index = 0
+        self._next_knot = self._knot_samples[0] if self._knot_samples else -1
         if self._n_samples > 0:
             self._load_chunk(0)
             self._set_inputs(self._buffers[0], 0)
@@ -128,17 +143,16 @@ class SampledPlant:
         """Noise and excitation of samples ``first .. first + chunk - 1``."""
         count = min(self._chunk_size, self._n_samples - first)
         exc = self._config.excitation
-        samples = excitation_samples(
-            exc.amplitude,
-            exc.frequency_hz,
-            exc.sweep_rate_hz_per_s,
-            self._map.basis,
-            self._period,
-            first,
-            count,
-        )
+        if self._map.basis is ExcitationBasis.OSCILLATOR:
+            samples = excitation_samples(exc.amplitude, exc.frequency_hz, 0.0,
+                                         self._map.basis, self._period, first, count)
+        else:
+            samples = profile_excitation_samples(exc.amplitude, self._profile, self._period,
+                                                 first, count)
         self._inputs = samples.inputs
-        self._inputs_flat = samples.inputs.reshape(-1).tolist()
+        flat = np.ascontiguousarray(samples.inputs, dtype=np.float64).reshape(-1)
+        # A float64 memoryview: a slice of it copies into the buffer's view in C.
+        self._inputs_flat = flat.data.cast('B').cast('d')
         self._force = samples.force.tolist()
         if self._noise_std > 0.0:
             noise = self._rng.normal(0.0, self._noise_std, size=(count, 2))
@@ -221,6 +235,12 @@ class SampledPlant:
         view[tail] = early
         view[tail + 1] = late
         np.dot(self._matrix, self._buffers[current], out=self._outputs[current])
+        if k == self._next_knot:
+            out = self._outputs[current]
+            out += self._knot_responses[k]
+            self._knot_index += 1
+            knots = self._knot_samples
+            self._next_knot = knots[self._knot_index] if self._knot_index < len(knots) else -1
         current = 1 - current
         self._current = current
         k += 1
@@ -228,14 +248,15 @@ class SampledPlant:
         if k < self._n_samples:
             if k >= self._chunk_end:
                 self._load_chunk(k)
+            view = self._views[current]
+            inputs = self._inputs_flat
             if self._n_inputs == 2:
-                view = self._views[current]
                 i = 2 * (k - self._chunk_start)
-                inputs = self._inputs_flat
                 view[tail - 2] = inputs[i]
                 view[tail - 1] = inputs[i + 1]
-            else:
-                self._set_inputs(self._buffers[current], k)
+            else:  # the six Hermite inputs, one memoryview copy
+                i = 6 * (k - self._chunk_start)
+                view[tail - 6 : tail] = inputs[i : i + 6]
 
     # -- state ----------------------------------------------------------------------
 

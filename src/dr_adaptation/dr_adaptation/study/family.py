@@ -9,7 +9,8 @@ depend only on (seed, index), not on the chunking or the backend.
 The physical values of a case (:func:`physical_values`):
 
 * real primary: m_p, k_p = m_p (2 pi f_p)^2, c_p; nominal primary = real primary;
-* real excitation: amplitude, f = excitation_ratio f_p;
+* real excitation: amplitude, f = excitation_ratio f_p, constant (no sweep and no
+  frequency profile, whatever the base scenario has);
 * real absorber: m_a = mass_ratio m_p, k_a = m_a (2 pi absorber_tuning f)^2, c_a,
   k_g = ground_stiffness_ratio k_a, c_g;
 * nominal absorber: each value times its factor; f^ = frequency factor x f;
@@ -166,6 +167,9 @@ def case_document(base_document: Mapping[str, Any], config: StudyConfig,
             schedule.dr_on_time + schedule.settle_margin)
     for dotted, value in values.items():
         _set(document, dotted, value)
+    # A constant frequency f: the knots of a base scenario's profile would not fit it.
+    for leaf in ('times', 'frequencies_hz'):
+        _set(document, f'{PLANT_NODE}.excitation.frequency_profile.{leaf}', [])
     return apply_overrides(document, config.overrides) if config.overrides else document
 
 
