@@ -199,7 +199,7 @@ class TrackingConfig(Frozen):
     update_periods: Annotated[int, Field(ge=1, le=1000)] = 1
     #: Retune when the predicted f^ moved by more than this fraction of it since the
     #: pair in force was tuned (and by more than twice its standard error).
-    retune_tolerance: Annotated[float, Field(gt=0.0, lt=0.1, allow_inf_nan=False)] = 5e-5
+    retune_tolerance: Annotated[float, Field(gt=0.0, lt=0.1, allow_inf_nan=False)] = 2e-4
     #: Prior standard deviation of M = m_a / s in (T3), relative to m^_a.
     mass_uncertainty: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 0.1
     #: Prior standard deviation of the actuator's extra delay d in (T3) [s].

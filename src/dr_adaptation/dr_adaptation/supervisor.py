@@ -203,6 +203,8 @@ class Supervisor:
         self._reverted_model: PhasorModel | None = None
         #: The frequency the pair in force was tuned at [Hz] (tracking).
         self._tuned_at_hz = math.nan
+        #: The frequency the step in force was measured at [Hz] (tracking).
+        self._step_hz = math.nan
         #: (sample, f^ [Hz]) of the last estimate taken (tracking).
         self._tracked_at: tuple[int, float] | None = None
         #: The model and _tuned_at_hz before the event (refuse() restores them).
@@ -324,7 +326,9 @@ class Supervisor:
         An estimate whose fit leaves more than ``tracking.max_residual`` of the amplitude
         unexplained is not taken: the window holds more than one chirp (a free response
         after a pair change, or a step of the excitation inside the window). f^ is then
-        carried on at the last rate taken until a window is explained again.
+        carried on at the last rate taken until a window is explained again. (A shorter
+        window would see a step sooner, but it cannot tell a step from the free response
+        of a nearby root: both fit one chirp over a second.)
         """
         if self._tracked_at is not None:  # carry the last estimate on to this sample
             last_sample, last_hz = self._tracked_at
@@ -580,18 +584,27 @@ class Supervisor:
         measure = (harmonic_cycle_mismatch
                    if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
                    else cycle_mismatch)
-        mismatch = measure(xp[-(2 * math.ceil(period) + 2):], period)
+        what = f'{thresholds.steady_state_measure.value} cycle mismatch'
+        if (self._tracking and assessment is not None and math.isfinite(assessment.level)
+                and rms_p > 0):
+            # Tracking: the pair follows f^, so x_p's cycles differ by the slow change of
+            # the forced residual. What (22) needs is that the free part is small: the
+            # newest block's residual after the forced fit (first-order terms absorb a
+            # slowly changing amplitude), relative to RMS(x_p).
+            mismatch, what = assessment.level / rms_p, 'free part of x_p'
+        else:
+            mismatch = measure(xp[-(2 * math.ceil(period) + 2):], period)
         if not mismatch <= thresholds.steady_state:
             self._correction_sample = sample + max(1, round(period))
             return self._finish(
                 sample, kind, State.WAITING_STEADY_STATE,
-                f'not in steady state: {thresholds.steady_state_measure.value} cycle '
-                f'mismatch {mismatch:.3g} > '
+                f'not in steady state: {what} {mismatch:.3g} > '
                 f'{thresholds.steady_state:.3g} (30)', rms_p=rms_p, rms_a=rms_a)
         undo, self._undo = self._undo, None
         undo_model, self._undo_model = self._undo_model, None
         growth = config.safety.revert_growth
-        if undo is not None and growth > 0 and rms_p > growth * undo[4]:
+        moved = self._moved_since_step()
+        if undo is not None and growth > 0 and rms_p > growth * undo[4] and moved is None:
             # The steady residual after the step is larger than the one it was computed
             # from: the step did not shrink |Dk|, |Dc| (19), e.g. a window disturbed in
             # a way (30) did not see. Back to the pair before it; a later step starts
@@ -685,6 +698,7 @@ class Supervisor:
                                 dk=result.dk, dc=result.dc)
         self._undo = (*previous, self.gain, self.delay, rms_p)
         self._undo_model = previous_model
+        self._step_hz = analysis_hz
         self.gain, self.delay = gain, delay
         self.step += 1
         self._taken += 1
@@ -699,6 +713,18 @@ class Supervisor:
         self._correction_sample = sample + self._interval_samples()
         return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
                             g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
+
+    def _moved_since_step(self) -> float | None:
+        """How far f^ moved since the step in force was measured [Hz], if beyond a band.
+
+        Tracking only: the residual after a step is then not comparable with the one
+        it was computed from (a frequency change is not a parameter error), so the
+        undo check (revert_growth) does not judge it. None if it did not move so far.
+        """
+        if not self._tracking or not math.isfinite(self._step_hz):
+            return None
+        moved = abs(self.frequency_hz - self._step_hz)
+        return moved if moved > self.config.tracking.band * self._step_hz else None
 
     def _restart_free_response(self, sample: int) -> None:
         """Start the free response of the pair that applies from ``sample + 1``."""
