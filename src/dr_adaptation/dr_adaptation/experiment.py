@@ -18,7 +18,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -125,20 +125,27 @@ def write_parameter_file(document: dict[str, Any], path: Path) -> Path:
 class RigSettings:
     """Where the rig is and how the fast path runs on this machine.
 
-    ``composed`` runs ``hardware_bridge`` and ``dr_controller`` in one process
-    (``rig_loop``, the fastest layout: bench/bench_rig_latency.py); ``priority`` > 0
-    runs that process (and the emulator, one priority higher) under SCHED_FIFO with
-    ``chrt``; ``loop_cpus`` and ``emulator_cpus`` pin them with ``taskset`` (CPU lists
-    such as ``0`` or ``0-1``; empty: not pinned).
+    ``layout``: ``in_loop`` (the default, the fastest: bench/bench_rig_latency.py) runs
+    ``hardware_bridge`` and ``dr_controller`` in one process (``rig_loop``) with the law
+    on the bridge's receive thread; ``topics`` the same two nodes in one process talking
+    over the topics (``rig_loop --layout topics``); ``separate`` as two processes.
+    ``priority`` > 0 runs the loop (and the emulator, one priority higher) under
+    SCHED_FIFO with ``chrt``; ``loop_cpus`` and ``emulator_cpus`` pin them with
+    ``taskset`` (CPU lists such as ``0`` or ``0-1``; empty: not pinned).
     """
 
     listen_port: int = 47000  #: the bridge receives sample packets here
     target_port: int = 47001  #: the target receives command packets here
     start_emulator: bool = False  #: also start dr-rig-emulator with the scenario
-    composed: bool = True  #: bridge and controller in one process (rig_loop)
+    layout: str = 'in_loop'  #: in_loop | topics | separate (see above)
     priority: int = 0  #: SCHED_FIFO priority of the loop, 1-98 (0: normal scheduling)
     loop_cpus: str = ''  #: taskset CPU list of the loop process(es)
     emulator_cpus: str = ''  #: taskset CPU list of the emulator
+
+    @property
+    def composed(self) -> bool:
+        """Bridge and controller in one process (``rig_loop``)."""
+        return self.layout != 'separate'
 
     def wrap(self, command: list[str], *, emulator: bool = False) -> list[str]:
         """``command`` under chrt / taskset as these settings ask."""
@@ -148,6 +155,76 @@ class RigSettings:
         if cpus:
             command = [_tool('taskset'), '-c', cpus, *command]
         return command
+
+
+#: The layouts of the rig's fast path (RigSettings.layout).
+RIG_LAYOUTS = ('in_loop', 'topics', 'separate')
+#: The bridge's lifecycle node and the transitions that start and stop it.
+BRIDGE_NODE = 'hardware_bridge'
+#: [s] to wait for the bridge's lifecycle services, then for each transition.
+LIFECYCLE_TIMEOUT_S = 60.0
+
+
+def drive_lifecycle(context: Any, transitions: Sequence[str], *,
+                    timeout: float = LIFECYCLE_TIMEOUT_S,
+                    alive: Callable[[], str] | None = None, node: str = BRIDGE_NODE) -> str:
+    """Ask the lifecycle node ``node`` for ``transitions`` in order; return its state.
+
+    Each one through its ``change_state`` service (as ``ros2 lifecycle set`` does).
+
+    Raises
+    ------
+    ExperimentError
+        The service did not appear within ``timeout``, ``alive`` reported the node's
+        process gone (its message), or a transition was refused or failed; the message
+        names the transition and the state the node is left in.
+    """
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
+
+    probe = rclpy.create_node('dr_experiment_lifecycle', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    change = probe.create_client(ChangeState, f'/{node}/change_state')
+    get = probe.create_client(GetState, f'/{node}/get_state')
+
+    def call(client: Any, request: Any, what: str) -> Any:
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready():
+            gone = alive() if alive is not None else ''
+            if gone:
+                raise ExperimentError(f'{node}: {gone} before {what}')
+            if time.monotonic() > deadline:
+                raise ExperimentError(f'{node}: no lifecycle service after {timeout:g} s '
+                                      f'({what})')
+            executor.spin_once(timeout_sec=0.05)
+        future = client.call_async(request)
+        executor.spin_until_future_complete(future, timeout_sec=timeout)
+        if not future.done():
+            raise ExperimentError(f'{node}: no answer to {what} within {timeout:g} s')
+        return future.result()
+
+    def state() -> str:
+        return str(call(get, GetState.Request(), 'get_state').current_state.label)
+
+    ids = {'configure': Transition.TRANSITION_CONFIGURE,
+           'activate': Transition.TRANSITION_ACTIVATE,
+           'deactivate': Transition.TRANSITION_DEACTIVATE,
+           'cleanup': Transition.TRANSITION_CLEANUP}
+    try:
+        for name in transitions:
+            request = ChangeState.Request()
+            request.transition.id = ids[name]
+            if not call(change, request, name).success:
+                raise ExperimentError(f'{node}: {name} failed; it is {state()} now (its log '
+                                      'says why)')
+        return state()
+    finally:
+        executor.remove_node(probe)
+        probe.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
 
 
 def _tool(name: str) -> str:
@@ -162,6 +239,9 @@ def _tool(name: str) -> str:
 
 def check_realtime(rig: RigSettings) -> None:
     """Fail early, naming the setting, if the scheduling asked for is not allowed here."""
+    if rig.layout not in RIG_LAYOUTS:
+        msg = f'rig layout must be one of {", ".join(RIG_LAYOUTS)} (got {rig.layout!r})'
+        raise ExperimentError(msg)
     if not 0 <= rig.priority <= 98:
         msg = f'rig priority must be 0 (off) or 1-98 for SCHED_FIFO (got {rig.priority})'
         raise ExperimentError(msg)
@@ -306,6 +386,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     rclpy.init(args=ros_args if in_process else None, context=context)
     started = time.monotonic()
     nodes: list[Any] = []
+    bridge_active = False
     try:
         monitor = ExperimentMonitor(graph_scenario, progress=progress, context=context)
         nodes.append(monitor)
@@ -325,6 +406,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 graph = list(NODES)
             elif rig.composed:
                 graph = [NODES[1], ('dr_plant_sim', 'rig_loop')]
+                # the layout goes before --ros-args (see below)
             else:
                 graph = [*NODES[:2], ('dr_plant_sim', 'hardware_bridge')]
             if recorder_parameters is not None:
@@ -351,11 +433,27 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                     arguments = ros_args + (['-p', 'use_sim_time:=true'] if on_sim_time
                                             else [])
                 command = [_executable(package, name), *arguments]
+                if name == 'rig_loop' and rig is not None:
+                    command[1:1] = ['--layout', rig.layout]
                 if rig is not None and name in ('dr_controller', 'hardware_bridge',
                                                 'rig_loop'):
                     command = rig.wrap(command)
                 processes[name] = subprocess.Popen(command, env=env, stdout=log_files[name],
                                                    stderr=subprocess.STDOUT)
+        if rig is not None:
+            bridge = 'rig_loop' if rig.composed else 'hardware_bridge'
+
+            def bridge_gone() -> str:
+                code = processes[bridge].poll()
+                return '' if code is None else (
+                    f'{bridge} exited with code {code}; its log ends:\n{_tail(logs.get(bridge))}')
+
+            try:
+                drive_lifecycle(context, ('configure', 'activate'), alive=bridge_gone)
+            except ExperimentError as err:
+                raise ExperimentError(f'{err}\n{bridge} log ends:\n'
+                                      f'{_tail(logs.get(bridge))}') from None
+            bridge_active = True
         if rig is not None and rig.start_emulator:
             logs['dr-rig-emulator'] = out / 'logs' / 'dr-rig-emulator.log'
             log_files['dr-rig-emulator'] = logs['dr-rig-emulator'].open('wb')
@@ -383,6 +481,13 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
                                 domain, logs, monitor_gap=gap)
     finally:
+        loop_process = processes.get('rig_loop') or processes.get('hardware_bridge')
+        if bridge_active and loop_process is not None and loop_process.poll() is None:
+            # Still running (a failed or interrupted run): zero the target, then stop.
+            try:
+                drive_lifecycle(context, ('deactivate', 'cleanup'), timeout=3.0)
+            except ExperimentError as err:
+                print(f'dr-experiment: {err}', file=sys.stderr)
         for name, process in processes.items():
             # The recorder last: it writes what the middleware still holds, then closes.
             if name != 'recorder':

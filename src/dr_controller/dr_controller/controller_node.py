@@ -22,6 +22,18 @@ A thin adapter around :class:`dr_controller.delay_law.DelayedFeedbackController`
 * a sample number that goes back (a restarted plant) is a new experiment: the delay
   buffer is reset, so no stale sample is ever used, and the pair goes back to the
   configured start (the restarted supervisor starts its schedule over).
+
+In a rig's loop (``ControllerNode(in_loop=True)``, built by ``rig_loop``) the node does
+not subscribe to ``displacements``: the bridge's receive thread calls
+:meth:`ControllerNode.take_sample` with each sample and sends the command it returns at
+once, then hands both to the executor, which publishes the command here
+(:meth:`ControllerNode.publish_command`) so observers see every one. The parameters,
+their validation and ``pair_from_sample`` are the same; a pair set through the parameter
+service reaches the loop through the law's lock-free queue
+(:class:`~dr_controller.delay_law.DelayedFeedbackController`). The node's own watchdog
+command is left to the bridge there (its keep-alives zero the target when commands
+stop, which they do when samples stop), and a restart's parameter reset is done by the
+executor (the law is reset at once, on the loop's thread).
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSa
 from .config import ControllerConfig
 from .delay_law import Command, DelayBufferError, DelayedFeedbackController, InvalidPairError
 from .node_runtime import run, wall_timer
+from .parameters import ParameterError
 from .ros_parameters import check_update, declare_model
 from .topics import (
     ACTUATION,
@@ -60,10 +73,17 @@ READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lo
 class ControllerNode(Node):
     """The delayed-feedback controller node (see the module docstring)."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, in_loop: bool = False, **kwargs: Any) -> None:
         super().__init__('dr_controller', **kwargs)
         self.config = declare_model(self, ControllerConfig, read_only=READ_ONLY)
         config = self.config
+        #: Driven by a rig loop's thread (take_sample), not by the displacements topic.
+        self.in_loop = bool(in_loop)
+        if self.in_loop and config.lockstep:
+            msg = ('dr_controller.lockstep: a rig loop answers each sample as it arrives; '
+                   'lockstep must be false there')
+            raise ParameterError(msg)
+        self._restart_pending = False
         self.law = DelayedFeedbackController(
             config.sample_rate_hz, config.max_delay, config.max_force,
             gain=config.gain, delay=config.delay, enabled=config.enabled)
@@ -88,15 +108,18 @@ class ControllerNode(Node):
         self.add_pre_set_parameters_callback(self._disabling_is_always_valid)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
-                                 raw=True)
+        if not self.in_loop:
+            self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample,
+                                     LOOP_QOS, raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)
         period = min(0.1, config.watchdog_timeout / 4)
-        wall_timer(self, period, self._watch)
+        wall_timer(self, 0.02 if self.in_loop else period, self._watch)
+        mode = 'in a rig loop' if self.in_loop else (
+            'lockstep' if config.lockstep else 'realtime')
         self.get_logger().info(
             f'u = g x_a(t - tau) at {config.sample_rate_hz:g} Hz, g = {config.gain:g} N/m, '
-            f'tau = {config.delay:g} s, {"lockstep" if config.lockstep else "realtime"}')
+            f'tau = {config.delay:g} s, {mode}')
 
     # ---------------------------------------------------------------- parameters
     def _disabling_is_always_valid(self, parameters: list[Parameter]) -> list[Parameter]:
@@ -157,19 +180,45 @@ class ControllerNode(Node):
     # ---------------------------------------------------------------- data
     def _on_sample(self, data: bytes) -> None:
         msg = decode_displacement(data)
-        sample = msg.sample
+        if self._sync:
+            self._store(msg.sample, msg.x_p, msg.x_a)
+            self._send_ready_commands()
+            return
+        command = self.take_sample(msg.sample, msg.x_p, msg.x_a)
+        if command is not None:
+            self._publish(command)
+
+    def take_sample(self, sample: int, x_p: float, x_a: float) -> Command | None:
+        """Store one sample and return the realtime command answering it (None: none due).
+
+        The realtime path of ``displacements``; a rig loop calls it from its receive
+        thread (``in_loop``) and sends the command itself, then publishes it with
+        :meth:`publish_command`.
+        """
+        self._store(sample, x_p, x_a)
+        if sample >= self._next_command and sample <= self._last_sample:
+            command = self.law.command(sample)
+            self._next_command = sample + 1
+            return command
+        return None
+
+    def publish_command(self, command: Command) -> None:
+        """Publish a command computed by :meth:`take_sample` on ``actuation`` (observers)."""
+        self._publish(command)
+
+    def _store(self, sample: int, x_p: float, x_a: float) -> None:
+        """Push one sample into the delay buffer (checks, restarts and gaps as documented)."""
         self._last_sample_wall = time.monotonic()
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.get_logger().info(f'samples resumed at sample {sample}')
         if self._newest is not None and sample <= self._newest:
             self._restart(sample)
-        x_a = msg.x_a
         limit = self.config.max_abs_displacement
-        if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(msg.x_p)):
+        if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(x_p)):
             self.rejected_samples += 1
             self.get_logger().warning(
-                f'sample {sample} rejected (x_p = {msg.x_p!r}, x_a = {msg.x_a!r}: must be '
+                f'sample {sample} rejected (x_p = {x_p!r}, x_a = {x_a!r}: must be '
                 f'finite and within +-{limit:g} m); holding x_a = {self._held_x_a:g} m '
                 f'({self.rejected_samples} rejected so far)', throttle_duration_sec=1.0)
             x_a = self._held_x_a
@@ -180,10 +229,6 @@ class ControllerNode(Node):
         self.law.push(sample, x_a)
         self._held_x_a = x_a
         self._newest = sample
-        if self._sync:
-            self._send_ready_commands()
-        elif sample >= self._next_command and sample <= self._last_sample:
-            self._send(self.law.command(sample))
 
     def _restart(self, sample: int) -> None:
         """Start a new experiment from the configured start: the plant started again.
@@ -201,17 +246,28 @@ class ControllerNode(Node):
             f'enabled = {start.enabled}) from g = {self.law.gain:g} N/m, '
             f'tau = {self.law.delay:g} s')
         self.law.reset()
-        result = self.set_parameters_atomically([
-            Parameter('gain', value=start.gain), Parameter('delay', value=start.delay),
-            Parameter('enabled', value=start.enabled), Parameter('pair_from_sample', value=-1)])
-        if not result.successful:  # an extra on-set callback refused it: apply it anyway
+        if self.in_loop:
+            # On the loop's thread: the law at once, the parameters by the executor
+            # (_watch), which also serves the parameter services.
             self.law.set_pair(start.gain, start.delay, enabled=start.enabled)
+            self._restart_pending = True
+        else:
+            self._reset_parameters()
         self._stopped_here = False
         self._newest = None
         self._next_command = sample
         self._held_x_a = 0.0
         if self._sync:
             self._horizon = -1  # wait for the (restarted) supervisor's status
+
+    def _reset_parameters(self) -> None:
+        """Set the parameters back to the configured start pair (after a restart)."""
+        start = self.config
+        result = self.set_parameters_atomically([
+            Parameter('gain', value=start.gain), Parameter('delay', value=start.delay),
+            Parameter('enabled', value=start.enabled), Parameter('pair_from_sample', value=-1)])
+        if not result.successful:  # an extra on-set callback refused it: apply it anyway
+            self.law.set_pair(start.gain, start.delay, enabled=start.enabled)
 
     def _on_status(self, msg: AdaptationStatus) -> None:
         if (msg.state == AdaptationStatus.SAFETY_STOP and msg.enabled
@@ -285,6 +341,13 @@ class ControllerNode(Node):
     def _watch(self) -> None:
         now = time.monotonic()
         config = self.config
+        if self.in_loop:
+            # The bridge zeroes the target when commands stop (they stop with the
+            # samples); here only a restart's parameters are left to set.
+            if self._restart_pending:
+                self._restart_pending = False
+                self._reset_parameters()
+            return
         # Realtime only: in lockstep the plant would apply a zero as the command of a
         # sample (and samples also stop while this node holds at the horizon); a
         # lockstep plant has its own command timeout.

@@ -17,8 +17,10 @@ shape (S,)) both call them.
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
+from collections import deque
 from typing import NamedTuple, TypeVar, overload
 
 import numpy as np
@@ -454,6 +456,16 @@ class _PendingPair(NamedTuple):
     enabled: bool | None  # None: unchanged
 
 
+class _PairInForce(NamedTuple):
+    """The pair the commands use, with tau f_s split; replaced whole, never changed."""
+
+    gain: float
+    delay: float
+    whole: int  # floor(tau f_s)
+    alpha: float  # tau f_s - whole
+    enabled: bool
+
+
 class DelayedFeedbackController:
     """Sampled delayed-resonator controller: u_k = g x_a(t_k - tau), then saturation.
 
@@ -469,6 +481,13 @@ class DelayedFeedbackController:
         Pair in force at start: g [N/m] (finite, any sign), tau [s] in [0, max_delay].
     enabled : bool, optional
         Disabled controllers command u = 0.
+
+    Threads: one thread computes the commands (:meth:`push`, :meth:`command`,
+    :meth:`ready`, :meth:`reset`), e.g. a rig's receive thread; :meth:`set_pair` may be
+    called from another one (a node's parameter callback) without a lock on the
+    commanding side: a queued pair goes through a ``collections.deque`` (whose append
+    and popleft are atomic), and the pair in force is one immutable record replaced by
+    reference, so a reader always sees a gain, delay and enable that belong together.
     """
 
     def __init__(
@@ -495,17 +514,26 @@ class DelayedFeedbackController:
         self._max_force = float(max_force)
         self._buffer = DelayBuffer(math.floor(self._max_delay * self._rate) + 2)
         check_pair(gain, delay, self._max_delay)
-        self._apply(float(gain), float(delay))
-        self._enabled = bool(enabled)
-        self._pending: list[_PendingPair] = []
-        self._order = 0
+        self._pair = self._in_force(float(gain), float(delay), bool(enabled))
+        #: Queued by set_pair (any thread), taken by the commanding thread.
+        self._inbox: deque[_PendingPair] = deque()
+        self._pending: list[_PendingPair] = []  # the commanding thread's own
+        self._order = itertools.count()
         self._last_command: int | None = None
         self._saturations = 0
 
-    def _apply(self, gain: float, delay: float) -> None:
-        self._gain = gain
-        self._delay = delay
-        self._whole, self._alpha = split_delay(delay * self._rate)
+    def _in_force(self, gain: float, delay: float, enabled: bool) -> _PairInForce:
+        whole, alpha = split_delay(delay * self._rate)
+        return _PairInForce(gain, delay, whole, alpha, enabled)
+
+    def _take_queued(self) -> list[_PendingPair]:
+        """Move the pairs queued by :meth:`set_pair` to the commanding side, in order."""
+        pending, inbox = self._pending, self._inbox
+        if inbox:
+            while inbox:
+                pending.append(inbox.popleft())
+            pending.sort()
+        return pending
 
     def set_pair(
         self,
@@ -535,9 +563,8 @@ class DelayedFeedbackController:
             raise InvalidPairError(msg)
         start = -1 if from_sample is None else int(from_sample)
         flag = None if enabled is None else bool(enabled)
-        self._pending.append(_PendingPair(start, self._order, float(gain), float(delay), flag))
-        self._order += 1
-        self._pending.sort()
+        self._inbox.append(_PendingPair(start, next(self._order), float(gain), float(delay),
+                                        flag))
 
     def push(self, sample: int, x_a: float) -> None:
         """Store the measured x_a [m] of ``sample`` (see :meth:`DelayBuffer.push`)."""
@@ -555,8 +582,9 @@ class DelayedFeedbackController:
         newest = self._buffer.newest
         if newest is None:
             return False
-        whole, gain, enabled = self._whole, self._gain, self._enabled
-        for pair in self._pending:
+        pair_in_force = self._pair
+        whole, gain, enabled = pair_in_force.whole, pair_in_force.gain, pair_in_force.enabled
+        for pair in self._take_queued():
             if pair.from_sample > sample:
                 break
             whole, gain = split_delay(pair.delay * self._rate)[0], pair.gain
@@ -582,21 +610,24 @@ class DelayedFeedbackController:
         if last is not None and sample <= last:
             msg = f'command for sample {sample} after the command for sample {last}'
             raise SampleOrderError(msg)
-        pending = self._pending
-        while pending and pending[0].from_sample <= sample:
-            pair = pending.pop(0)
-            self._apply(pair.gain, pair.delay)
-            if pair.enabled is not None:
-                self._enabled = pair.enabled
-        if self._enabled and self._gain != 0.0:  # else u = 0, whatever the data
-            x_delayed = self._buffer.delayed_split(sample, self._whole, self._alpha)
-            u, saturated = saturate(delayed_feedback(self._gain, x_delayed), self._max_force)
+        pending = self._pending if not self._inbox else self._take_queued()
+        pair = self._pair
+        if pending and pending[0].from_sample <= sample:
+            while pending and pending[0].from_sample <= sample:
+                queued = pending.pop(0)
+                pair = self._in_force(queued.gain, queued.delay,
+                                      pair.enabled if queued.enabled is None else queued.enabled)
+            self._pair = pair
+        gain = pair.gain
+        if pair.enabled and gain != 0.0:  # else u = 0, whatever the data
+            x_delayed = self._buffer.delayed_split(sample, pair.whole, pair.alpha)
+            u, saturated = saturate(delayed_feedback(gain, x_delayed), self._max_force)
             if saturated:
                 self._saturations += 1
         else:
             u, saturated = 0.0, False
         self._last_command = sample
-        return _new(Command, (sample, u, self._gain, self._delay, saturated, self._enabled))
+        return _new(Command, (sample, u, gain, pair.delay, saturated, pair.enabled))
 
     def reset(self) -> None:
         """Forget the samples, the last command, queued pairs and the saturation count.
@@ -604,6 +635,7 @@ class DelayedFeedbackController:
         The pair in force and ``enabled`` are kept.
         """
         self._buffer.reset()
+        self._inbox.clear()
         self._pending.clear()
         self._last_command = None
         self._saturations = 0
@@ -611,29 +643,36 @@ class DelayedFeedbackController:
     @property
     def gain(self) -> float:
         """Gain g in force [N/m]."""
-        return self._gain
+        return self._pair.gain
 
     @property
     def delay(self) -> float:
         """Delay tau in force [s]."""
-        return self._delay
+        return self._pair.delay
+
+    @property
+    def pair(self) -> tuple[float, float, bool]:
+        """(g [N/m], tau [s], enabled) in force, read at once (consistent from any thread)."""
+        pair = self._pair
+        return pair.gain, pair.delay, pair.enabled
 
     @property
     def pending(self) -> tuple[tuple[int | None, float, float, bool | None], ...]:
         """Queued (from_sample or None, gain, delay, enabled or None), in order of effect."""
+        queued = sorted([*self._pending, *tuple(self._inbox)])
         return tuple(
             (None if p.from_sample < 0 else p.from_sample, p.gain, p.delay, p.enabled)
-            for p in self._pending
+            for p in queued
         )
 
     @property
     def enabled(self) -> bool:
         """False: u = 0 (from the next command on when changed)."""
-        return self._enabled
+        return self._pair.enabled
 
     @enabled.setter
     def enabled(self, value: bool) -> None:
-        self._enabled = bool(value)
+        self._pair = self._pair._replace(enabled=bool(value))
 
     @property
     def saturation_count(self) -> int:

@@ -29,6 +29,25 @@ every ``poll_period`` (``timer``). The messages are the raw CDR bytes of
 With ``expected_subscribers`` > 0 the bridge sends nothing to the target until the graph
 is there, so a target started with ``dr-rig-emulator --wait-for-bridge`` begins its run
 only when the controller (and whoever else listens) can answer from the first sample.
+
+A lifecycle (managed) node: it starts *unconfigured* (``autostart`` true: it configures
+and activates itself). ``configure`` opens the socket and checks it (bound, the receive
+buffer, the target not the bridge itself), ``activate`` starts answering (the reader
+thread, or the timer), ``deactivate`` stops it and sends the target a zero command with
+ENABLE clear, ``cleanup`` closes the socket, ``shutdown`` does what is left of these.
+A transition that fails logs one line saying why and leaves the node in the state the
+lifecycle defines (a failed configure: unconfigured; an error: unconfigured, the socket
+closed and the target told to output zero).
+
+In a rig loop (``HardwareBridge(loop=controller)``, built by ``rig_loop``) the reader
+thread hands each sample straight to the controller's law
+(:meth:`dr_controller.controller_node.ControllerNode.take_sample`) and sends the command
+at once: no DDS and no executor between a sample and its command. The sample and its
+command then go into a bounded queue that an executor timer empties every
+``observer_period``, publishing them on ``displacements`` and ``actuation``, so the
+supervisor and the recorder see every one; a sample that finds the queue full is
+counted (diagnostics ``observer_queue_overflows``, a log line) and not published, the
+loop never waits. The bridge does not subscribe to ``actuation`` then.
 """
 
 from __future__ import annotations
@@ -38,7 +57,7 @@ import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import (
@@ -46,6 +65,7 @@ from diagnostic_msgs.msg import (
     DiagnosticStatus,
     KeyValue,
 )
+from dr_controller.delay_law import Command, DelayLawError
 from dr_controller.node_runtime import request_exit, run
 from dr_controller.parameters import ParameterError
 from dr_controller.ros_parameters import check_update, declare_model
@@ -54,7 +74,7 @@ from dr_controller.wire import WireError, decode_actuation, encode_displacement
 from rcl_interfaces.msg import (
     SetParametersResult,
 )
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from dr_interfaces.msg import ActuationCommand, DisplacementSample
@@ -77,25 +97,19 @@ from .rig_link import (
 DIAGNOSTICS = 'diagnostics'
 
 
-class HardwareBridge(Node):
+class HardwareBridge(LifecycleNode):
     """The bridge between the ROS graph and a target speaking the rig protocol."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, loop: Any = None, **kwargs: Any) -> None:
         super().__init__('hardware_bridge', **kwargs)
         self.config = declare_model(self, HardwareBridgeConfig, read_only=READ_ONLY)
         self.add_on_set_parameters_callback(self._on_set)
         config = self.config
+        #: The in-process controller this bridge answers with (a rig loop), or None.
+        self.loop = loop
         self.tracker = SampleTracker(round(1.0e9 * config.sample_period))
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
-        try:
-            self._sock.bind((config.listen_address, config.listen_port))
-        except OSError as err:
-            self._sock.close()
-            msg = (f'{self.get_name()}: cannot bind {config.listen_address}:'
-                   f'{config.listen_port} ({err.strerror})')
-            raise ParameterError(msg) from err
-        self.listen_port = int(self._sock.getsockname()[1])
+        self._sock: socket.socket | None = None
+        self.listen_port = config.listen_port  #: the bound port once configured
         self._target: tuple[str, int] | None = (
             (config.target_address, config.target_port) if config.target_port else None)
         self._heartbeat = 0
@@ -109,41 +123,178 @@ class HardwareBridge(Node):
         self.invalid_commands = 0  #: ActuationCommands with a non-finite u
         self.send_errors = 0
         self.sample_timeouts = 0  #: times samples stopped for sample_timeout
+        self.loop_errors = 0  #: samples the in-loop controller raised on (no command)
+        self.observer_overflows = 0  #: samples not published: the observer queue was full
+        self.observer_peak = 0  #: most samples queued for publishing at once
+        self.zero_commands = 0  #: zero commands with ENABLE clear sent on deactivation
+        self._overflow_logged = 0
         self._commands_stopped = True  # nothing received yet: keep-alives from the start
         self._samples_lost = False
         self._done_at: int | None = None
+        self._active = False
+        self._missed_mark = (0, 0)  # (target_missed, published) at the last diagnostics
 
         self._publisher = self.create_publisher(DisplacementSample, DISPLACEMENTS,
                                                 REALTIME_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
-        self._subscription = self.create_subscription(
-            ActuationCommand, ACTUATION, self._on_command, LOOP_QOS, raw=True)
+        self._subscription: Any = None
+        if loop is None:
+            self._subscription = self.create_subscription(
+                ActuationCommand, ACTUATION, self._on_command, LOOP_QOS, raw=True)
         self._graph_ready = config.expected_subscribers == 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._queue: deque[SamplePacket] = deque()
+        #: In a rig loop: (sample, its command or None) for the executor to publish.
+        self._observed: deque[tuple[SamplePacket, Command | None]] = deque()
         self._guard: Any = None
+        self._poll_timer: Any = None
         mode = config.io_mode
         #: rclpy's EventsExecutor refuses guard conditions: node_runtime.run reads this.
-        self.required_executor = 'single' if mode == 'guard' else 'events'
-        if mode == 'timer':
-            self._sock.setblocking(False)
-            self.create_timer(config.poll_period, self._drain_socket)
-        else:
-            self._sock.settimeout(0.05)
-            if mode == 'guard':
-                self._guard = self.create_guard_condition(self._drain_queue)
-            self._thread = threading.Thread(target=self._reader, name='rig-reader',
-                                            daemon=True)
-            self._thread.start()
+        self.required_executor = 'single' if mode == 'guard' and loop is None else 'events'
+        if mode == 'guard' and loop is None:
+            self._guard = self.create_guard_condition(self._drain_queue)
         self.create_timer(min(config.keepalive_period, 0.02), self._housekeeping)
         self.create_timer(config.diagnostics_period, self._publish_diagnostics)
+        if loop is not None:
+            self.create_timer(config.observer_period, self._publish_observed)
+        if config.autostart:
+            triggers: tuple[tuple[str, Callable[[], Any]], ...] = (
+                ('configure', self.trigger_configure), ('activate', self.trigger_activate))
+            for name, trigger in triggers:
+                if trigger() != TransitionCallbackReturn.SUCCESS:
+                    msg = (f'{self.get_name()}: autostart: {name} failed '
+                           f'({self._transition_error or "see the log"})')
+                    raise ParameterError(msg)
+
+    # -- life cycle transitions ------------------------------------------------------
+
+    _transition_error = ''
+
+    def _transition(self, name: str, action: Callable[[], None]) -> TransitionCallbackReturn:
+        """Run one transition; an exception is one clear log line and FAILURE."""
+        try:
+            action()
+        except (OSError, ValueError) as err:
+            self._transition_error = str(err)
+            self.get_logger().error(f'{name} failed: {err}')
+            return TransitionCallbackReturn.FAILURE
+        self._transition_error = ''
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Open the socket and check it (unconfigured -> inactive)."""
+        return self._transition('configure', self._open)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start answering the target (inactive -> active)."""
+        return self._transition('activate', self._start)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop answering and tell the target to output zero (active -> inactive)."""
+        return self._transition('deactivate', self._halt)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the socket (inactive -> unconfigured)."""
+        return self._transition('cleanup', self._close)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Whatever of deactivate and cleanup is left (any state -> finalized)."""
+        return self._transition('shutdown', self._finish)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop, zero the target and close after an error in a transition (-> unconfigured)."""
+        self.get_logger().error(f'error during a transition from {state.label}: the target is '
+                                'told to output zero and the socket closed (unconfigured)')
+        try:
+            self._finish()
+        except OSError as err:
+            self.get_logger().error(f'cleaning up after the error: {err}')
+        return TransitionCallbackReturn.SUCCESS
+
+    @property
+    def lifecycle_state(self) -> str:
+        """unconfigured, inactive, active or finalized (or a transition's label)."""
+        return str(self._state_machine.current_state[1])
+
+    def _open(self) -> None:
+        config = self.config
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+            try:
+                sock.bind((config.listen_address, config.listen_port))
+            except OSError as err:
+                msg = (f'cannot bind {config.listen_address}:{config.listen_port} '
+                       f'({err.strerror})')
+                raise OSError(msg) from err
+            port = int(sock.getsockname()[1])
+            if (config.target_port == port and config.target_address == config.listen_address):
+                msg = (f'target_port {port} is the port the bridge listens on: commands would '
+                       'come back to it')
+                raise ValueError(msg)
+            buffer = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        except BaseException:
+            sock.close()
+            raise
+        self._sock = sock
+        self.listen_port = port
+        self.tracker = SampleTracker(round(1.0e9 * config.sample_period))
+        self._last_sample_ns = None
+        self._samples_lost = False
+        self._done_at = None
         target = (f'{config.target_address}:{config.target_port}' if config.target_port
                   else 'the sender of the samples')
         self.get_logger().info(
-            f'rig link: samples on {config.listen_address}:{self.listen_port}, commands to '
-            f'{target}; io_mode {mode}; command_timeout {config.command_timeout} s, '
-            f'sample_timeout {config.sample_timeout} s')
+            f'configured: samples on {config.listen_address}:{port} (receive buffer '
+            f'{buffer} bytes), commands to {target}; io_mode {config.io_mode}, '
+            f'{"in-loop controller" if self.loop is not None else "commands from actuation"}; '
+            f'command_timeout {config.command_timeout} s, sample_timeout '
+            f'{config.sample_timeout} s')
+
+    def _start(self) -> None:
+        sock = self._sock
+        if sock is None:
+            msg = 'no socket (not configured)'
+            raise ValueError(msg)
+        self._last_command_ns = time.perf_counter_ns()
+        self._commands_stopped = True
+        self._stop.clear()
+        if self.config.io_mode == 'timer':
+            sock.setblocking(False)
+            self._poll_timer = self.create_timer(self.config.poll_period, self._drain_socket)
+        else:
+            sock.settimeout(0.05)
+            self._thread = threading.Thread(target=self._reader, name='rig-reader',
+                                            daemon=True)
+            self._thread.start()
+        self._active = True
+        self.get_logger().info('active: answering the target')
+
+    def _halt(self) -> None:
+        was_active = self._active
+        self._active = False
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+            self._thread = None
+        if self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = None
+        if was_active and self._sock is not None:
+            newest = max(self.tracker.newest, 0)
+            if self._send(CommandPacket(newest, 0.0, 0, CommandFlag.NONE)):
+                self.zero_commands += 1
+            self.get_logger().info('inactive: told the target to output zero (ENABLE clear)')
+
+    def _close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def _finish(self) -> None:
+        self._halt()
+        self._close()
 
     # -- parameters -----------------------------------------------------------------
 
@@ -176,25 +327,31 @@ class HardwareBridge(Node):
     def _reader(self) -> None:
         """Reader thread (io_mode thread / guard)."""
         sock = self._sock
+        if sock is None:
+            return
         guard = self._guard
         queue = self._queue
-        while not self._stop.is_set():
+        in_loop = self.loop is not None
+        stop = self._stop
+        while not stop.is_set():
             try:
                 data, address = sock.recvfrom(MAX_DATAGRAM)
             except (TimeoutError, InterruptedError):
                 continue
             except OSError:
-                if self._stop.is_set():
+                if stop.is_set():
                     return
                 continue
             packet = self._receive(data, address, time.perf_counter_ns())
             if packet is None:
                 continue
-            if guard is None:
+            if in_loop:
+                self._answer(packet)
+            elif guard is None:
                 try:
                     self._publish(packet)
                 except Exception:  # noqa: BLE001 -- the context is shutting down
-                    if self._stop.is_set() or not self.context.ok():
+                    if stop.is_set() or not self.context.ok():
                         return
                     raise
             else:
@@ -210,32 +367,95 @@ class HardwareBridge(Node):
     def _drain_socket(self) -> None:
         """Timer callback (io_mode timer)."""
         sock = self._sock
+        if sock is None:
+            return
+        in_loop = self.loop is not None
         while True:
             try:
                 data, address = sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
-                continue
+                return
             packet = self._receive(data, address, time.perf_counter_ns())
             if packet is not None:
-                self._publish(packet)
+                if in_loop:
+                    self._answer(packet)
+                else:
+                    self._publish(packet)
+
+    # -- the rig loop: sample -> law -> command, on the reader's thread -----------------
+
+    def _answer(self, packet: SamplePacket) -> None:
+        """Answer one sample with the in-process law, then queue both for the observers."""
+        try:
+            command = self.loop.take_sample(packet.sequence, packet.x_p, packet.x_a)
+        except DelayLawError as err:
+            self.loop_errors += 1
+            self.get_logger().error(f'sample {packet.sequence}: no command ({err}; '
+                                    f'{self.loop_errors} so far)', throttle_duration_sec=1.0)
+            command = None
+        if command is not None:
+            u = command.u
+            flags = CommandFlag.ENABLE if command.enabled else CommandFlag.NONE
+            if not math.isfinite(u):
+                self.invalid_commands += 1
+                u, flags = 0.0, CommandFlag.NONE
+            self._commanded(command.sample, self._send(CommandPacket(command.sample, u, 0,
+                                                                     flags)))
+        observed = self._observed
+        if len(observed) < self.config.observer_queue:  # one producer: this thread
+            observed.append((packet, command))
+            if len(observed) > self.observer_peak:
+                self.observer_peak = len(observed)
+        else:
+            self.observer_overflows += 1
+
+    def _publish_observed(self) -> None:
+        """Executor timer (rig loop): publish the queued samples and commands, in order."""
+        observed = self._observed
+        publish_command = self.loop.publish_command
+        while observed:
+            packet, command = observed.popleft()
+            self._publish(packet)
+            if command is not None:
+                publish_command(command)
+        if self.observer_overflows > self._overflow_logged:
+            self.get_logger().warning(
+                f'{self.observer_overflows - self._overflow_logged} samples not published: '
+                f'the observer queue ({self.config.observer_queue}) was full '
+                f'({self.observer_overflows} in all); the loop went on',
+                throttle_duration_sec=1.0)
+            self._overflow_logged = self.observer_overflows
 
     # -- commands: ROS -> target ------------------------------------------------------
 
     def _send(self, packet: CommandPacket) -> bool:
-        target = self._target
-        if target is None:
+        target, sock = self._target, self._sock
+        if target is None or sock is None:
             return False
         with self._send_lock:
             self._heartbeat = (self._heartbeat + 1) & 0xFFFFFFFF
             data = encode_command(packet._replace(heartbeat=self._heartbeat))
         try:
-            self._sock.sendto(data, target)
+            sock.sendto(data, target)
         except OSError:
             self.send_errors += 1
             return False
         return True
+
+    def _commanded(self, sample: int, sent: bool) -> None:
+        """Book a command for ``sample`` (sent or not): timeouts, latency, the end."""
+        now = time.perf_counter_ns()
+        if sent:
+            self.tracker.answered(sample, now)
+        self._last_command_ns = now
+        if self._commands_stopped:
+            self._commands_stopped = False
+            if self.command_timeouts:
+                self.get_logger().info('commands resumed')
+        if self.tracker.finished and sample >= self.tracker.newest and self._done_at is None:
+            self._done_at = now
 
     def _on_command(self, data: bytes) -> None:
         try:
@@ -248,26 +468,21 @@ class HardwareBridge(Node):
         if not math.isfinite(u):
             self.invalid_commands += 1
             u, flags = 0.0, CommandFlag.NONE
-        if self._send(CommandPacket(msg.sample, u, 0, flags)):
-            now = time.perf_counter_ns()
-            self.tracker.answered(msg.sample, now)
-        else:
-            now = time.perf_counter_ns()
-        self._last_command_ns = now
-        if self._commands_stopped:
-            self._commands_stopped = False
-            if self.command_timeouts:
-                self.get_logger().info('commands resumed')
-        if self.tracker.finished and msg.sample >= self.tracker.newest and self._done_at is None:
-            self._done_at = now
+        if not self._active:
+            return
+        self._commanded(msg.sample, self._send(CommandPacket(msg.sample, u, 0, flags)))
 
     @property
     def graph_ready(self) -> bool:
         """Whether the controller side is there (see ``expected_subscribers``)."""
         if not self._graph_ready:
-            self._graph_ready = (
-                self._publisher.get_subscription_count() >= self.config.expected_subscribers
-                and self._subscription.get_publisher_count() >= 1)
+            if self.loop is not None:  # the controller is in this process: a reader too
+                self._graph_ready = (self._publisher.get_subscription_count() + 1
+                                     >= self.config.expected_subscribers)
+            else:
+                self._graph_ready = (
+                    self._publisher.get_subscription_count() >= self.config.expected_subscribers
+                    and self._subscription.get_publisher_count() >= 1)
             if self._graph_ready:
                 self.get_logger().info('subscribers and controller present: link open')
         return self._graph_ready
@@ -276,7 +491,7 @@ class HardwareBridge(Node):
         """Command and sample timeouts, keep-alives, the end of the run."""
         now = time.perf_counter_ns()
         config = self.config
-        if not self.graph_ready:
+        if not self._active or not self.graph_ready:
             self._last_command_ns = now
             return
         if now - self._last_command_ns > config.command_timeout * 1e9:
@@ -317,7 +532,9 @@ class HardwareBridge(Node):
 
     @property
     def link_state(self) -> str:
-        """ok, waiting (no sample yet), lost (samples stopped) or finished."""
+        """ok, waiting (no sample yet), lost (samples stopped), finished or down."""
+        if self._sock is None:
+            return 'down'
         if self.tracker.finished:
             return 'finished'
         if self._samples_lost:
@@ -343,7 +560,14 @@ class HardwareBridge(Node):
             'target_watchdog_samples': t.target_watchdog,
             'target_missed_samples': t.target_missed,
             'subscribers': self._publisher.get_subscription_count(),
-            'command_publishers': self._subscription.get_publisher_count(),
+            'command_publishers': (1 if self._subscription is None
+                                   else self._subscription.get_publisher_count()),
+            'lifecycle_state': self.lifecycle_state,
+            'layout': 'in_loop' if self.loop is not None else 'topics',
+            'observer_queue_overflows': self.observer_overflows,
+            'observer_queue_peak': self.observer_peak,
+            'loop_errors': self.loop_errors,
+            'zero_commands': self.zero_commands,
         }
         for reason, count in sorted(t.malformed.items()):
             values[f'malformed_{reason}'] = count
@@ -353,11 +577,20 @@ class HardwareBridge(Node):
         values = self.counters()
         p50, p99, worst = quantiles_us(self.tracker.take_latencies())
         values.update(latency_p50_us=p50, latency_p99_us=p99, latency_max_us=worst)
+        # Of the samples of this period, the ones the target flagged COMMAND_MISSED [%].
+        missed, published = self.tracker.target_missed, self.tracker.published
+        period = published - self._missed_mark[1]
+        values['target_missed_pct_period'] = (
+            100.0 * (missed - self._missed_mark[0]) / period if period else 0.0)
+        self._missed_mark = (missed, published)
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: rig link'
         status.hardware_id = f'{self.config.target_address}:{self.config.target_port}'
         state = values['link']
-        if not self._graph_ready:
+        if not self._active:
+            status.level = DiagnosticStatus.WARN
+            status.message = f'{self.lifecycle_state}: not answering the target'
+        elif not self._graph_ready:
             status.level = DiagnosticStatus.WARN
             status.message = (f'waiting for {self.config.expected_subscribers} subscribers '
                               'and the controller')
@@ -383,11 +616,8 @@ class HardwareBridge(Node):
     # -- life cycle ----------------------------------------------------------------------
 
     def destroy_node(self) -> None:
-        """Stop the reader thread and close the socket, then destroy the node."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-        self._sock.close()
+        """Stop answering (a zero command to the target), close the socket, destroy."""
+        self._finish()
         super().destroy_node()  # type: ignore[no-untyped-call]  # unannotated in rclpy
 
 

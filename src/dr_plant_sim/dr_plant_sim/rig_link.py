@@ -78,6 +78,21 @@ class HardwareBridgeConfig(BaseModel):
     #: Exit (code 0) once the target's last sample (flag LAST) has been answered.
     exit_when_done: bool = Field(
         False, description='exit once the last sample of the target is answered')
+    #: A lifecycle (managed) node: it starts unconfigured and waits for configure and
+    #: activate (``dr-experiment --plant rig`` sends them); true: both at start.
+    autostart: bool = Field(
+        False, description='configure and activate at start (else wait for the lifecycle '
+                           'transitions, as dr-experiment sends them)')
+    #: In a rig loop: samples and commands waiting for the executor to publish them on
+    #: displacements and actuation; a sample that finds the queue full is not published
+    #: (counted, reported in the diagnostics), the loop never waits.
+    observer_queue: Annotated[int, Field(ge=16, le=1_000_000)] = Field(
+        60_000,
+        description='in a rig loop: samples (with their commands) queued for publishing; '
+                    'full = not published, counted')
+    #: In a rig loop: period of the executor timer that publishes the queued samples [s].
+    observer_period: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.005, description='[s] in a rig loop: how often the queued samples are published')
 
     @field_validator('target_address', 'listen_address')
     @classmethod
@@ -97,7 +112,8 @@ class HardwareBridgeConfig(BaseModel):
 
 #: Parameters that cannot change while the node runs (sockets and threads use them).
 READ_ONLY = ('target_address', 'listen_address', 'listen_port', 'io_mode', 'poll_period',
-             'diagnostics_period', 'expected_subscribers')
+             'diagnostics_period', 'expected_subscribers', 'autostart', 'observer_queue',
+             'observer_period')
 
 
 def quantile(ordered: Sequence[int], q: float) -> int:

@@ -6,10 +6,12 @@ localhost-only discovery, shows progress while they run, stops them at the end o
 Ctrl-C, and writes ``DIR/summary.json`` and the figures from what went over the topics
 (the same files as ``dr-simulate``), the bag ``DIR/bag`` and its report ``DIR/report``
 (``dr-report``, from the bag alone). ``--in-process`` runs the nodes in this process.
-``--plant rig`` runs ``hardware_bridge`` (composed with ``dr_controller`` in
-``rig_loop`` unless ``--rig-layout separate``) against a real-time target or, with
-``--emulator``, ``dr-rig-emulator``; ``--rt-priority`` and the ``--*-cpus`` options apply
-SCHED_FIFO and CPU pinning to the loop.
+``--plant rig`` runs ``hardware_bridge`` (with ``dr_controller``'s law in its receive
+loop, ``rig_loop``, unless ``--rig-layout topics`` or ``separate``) against a real-time
+target or, with ``--emulator``, ``dr-rig-emulator``, and drives the bridge's lifecycle
+(configure, activate; deactivate and cleanup if the run ends with it still running);
+``--rt-priority`` and the ``--*-cpus`` options apply SCHED_FIFO and CPU pinning to the
+loop.
 """
 
 from __future__ import annotations
@@ -74,9 +76,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--rig-ports', nargs=2, type=int, default=(47000, 47001),
                         metavar=('LISTEN', 'TARGET'),
                         help='UDP ports: the bridge listens on LISTEN, the target on TARGET')
-    parser.add_argument('--rig-layout', choices=('composed', 'separate'), default='composed',
-                        help='with --plant rig: hardware_bridge and dr_controller in one '
-                        'process (rig_loop, the default: the fastest) or as two')
+    parser.add_argument('--rig-layout', choices=('in_loop', 'topics', 'separate'),
+                        default='in_loop',
+                        help='with --plant rig: in_loop (the default, the fastest): the '
+                        "controller's law on hardware_bridge's receive thread (rig_loop); "
+                        'topics: the two nodes in one process over topics; separate: two '
+                        'processes')
     parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
                         help='with --plant rig: run the loop under SCHED_FIFO priority N '
                         '(1-98, the emulator at N + 1; needs root or CAP_SYS_NICE); 0 = off')
@@ -119,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.plant == 'rig':
         listen_port, target_port = args.rig_ports  # nargs=2
         rig = RigSettings(listen_port, target_port, start_emulator=args.emulator,
-                          composed=args.rig_layout == 'composed', priority=args.rt_priority,
+                          layout=args.rig_layout, priority=args.rt_priority,
                           loop_cpus=args.loop_cpus, emulator_cpus=args.emulator_cpus)
         try:
             check_realtime(rig)  # before anything starts or is written
@@ -129,8 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     layout = 'in one process' if args.in_process else 'as separate processes'
     if args.plant == 'rig':
-        layout += (', hardware_bridge and dr_controller composed (rig_loop)'
-                   if args.rig_layout == 'composed' else '')
+        layout += {'in_loop': ", dr_controller's law in hardware_bridge's loop (rig_loop)",
+                   'topics': ', hardware_bridge and dr_controller composed (rig_loop, topics)',
+                   'separate': ''}[args.rig_layout]
         if args.rt_priority:
             layout += f', SCHED_FIFO {args.rt_priority}'
     bag = None if args.no_record else out / 'bag'
