@@ -4,7 +4,7 @@ Launch-free: the bridge and a test node that plays the controller (it answers ev
 ``DisplacementSample`` with an ``ActuationCommand`` for the same sample) share a private
 rclpy ``Context`` and one EventsExecutor; the emulator is the console script on
 127.0.0.1 with free ports. Then each end is taken away: the emulator killed (the bridge
-reports the link lost), the bridge destroyed (the emulator's watchdog zeroes the
+reports the link lost), the bridge killed (the emulator's watchdog zeroes the
 actuator within its stated time), the controller silent (the bridge's keep-alives zero
 the actuator before the watchdog would).
 """
@@ -31,6 +31,7 @@ from dr_plant_sim.hardware_bridge_node import HardwareBridge  # noqa: E402
 from dr_plant_sim.protocol import SampleFlag, SamplePacket, encode_sample  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
+from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from dr_interfaces.msg import ActuationCommand, DisplacementSample  # noqa: E402
@@ -84,6 +85,10 @@ class Harness:
                                          parameter_overrides=[
                 Parameter(name, value=value) for name, value in values.items()])
             self.nodes.append(self.bridge)
+            # A lifecycle node: unconfigured until told (dr-experiment does it so).
+            assert self.bridge.lifecycle_state == 'unconfigured'
+            assert self.bridge.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert self.bridge.trigger_activate() == TransitionCallbackReturn.SUCCESS
             self.peer = rclpy.create_node('bridge_test_controller', context=self.context,
                                           namespace=namespace)
             self.nodes.append(self.peer)
@@ -115,11 +120,22 @@ class Harness:
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         self.statuses.extend(msg.status)
 
-    def destroy_bridge(self) -> None:
+    def kill_bridge(self) -> None:
+        """Take the bridge away as a killed process goes: not another packet sent.
+
+        (Destroying the node would deactivate it first, which zeroes the target with a
+        last command: test_rig_loop.py checks that.)
+        """
         assert self.executor is not None
-        self.executor.remove_node(self.bridge)
-        self.nodes.remove(self.bridge)
-        self.bridge.destroy_node()
+        bridge = self.bridge
+        self.executor.remove_node(bridge)
+        self.nodes.remove(bridge)
+        bridge._active = False  # noqa: SLF001
+        bridge._stop.set()  # noqa: SLF001
+        assert bridge._thread is not None  # noqa: SLF001
+        bridge._thread.join()  # noqa: SLF001
+        bridge._close()  # noqa: SLF001
+        bridge.destroy_node()
 
     def close(self) -> None:
         if self.executor is not None:
@@ -247,7 +263,7 @@ def test_bridge_killed_the_target_watchdog_zeroes_the_actuator(
     packets: list[SamplePacket] = []
     try:
         assert h.spin_until(lambda: len(h.samples) >= 500)
-        h.destroy_bridge()  # its socket is closed: no command, no keep-alive any more
+        h.kill_bridge()  # its socket is closed: no command, no keep-alive any more
         answered = bridge.tracker.last_answered
         # Listen where the bridge listened, to see what the target reports.
         with rig.client_socket(port) as sock:
@@ -292,8 +308,9 @@ def test_parameters_are_validated() -> None:
             HardwareBridge(context=context, parameter_overrides=[
                 Parameter('target_address', value='localhost'), Parameter('listen_port', value=0)])
         node = HardwareBridge(context=context, parameter_overrides=[
-            Parameter('listen_port', value=0)])
+            Parameter('listen_port', value=0), Parameter('autostart', value=True)])
         try:
+            assert node.lifecycle_state == 'active' and node.listen_port > 0
             bad = node.set_parameters([Parameter('command_timeout', value=-1.0)])[0]
             assert not bad.successful
             fixed = node.set_parameters([Parameter('listen_port', value=1234)])[0]
