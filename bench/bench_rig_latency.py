@@ -8,7 +8,10 @@ Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time
 * ``bridge``: ``hardware_bridge`` and the real ``dr_controller`` node (realtime mode,
   the nominal pair of the reference) as two processes; the command answering sample k
   is the controller's ``ActuationCommand`` for k, forwarded by the bridge;
-* ``composed``: the same two nodes in one process (``rig_loop``), on one executor.
+* ``composed``: the same two nodes in one process (``rig_loop --layout topics``), on
+  one executor, talking over the topics inside the process;
+* ``in_loop``: ``rig_loop`` (its default layout): the controller's law on the bridge's
+  receive thread, the command sent at once; the topics only for the observers.
 
 Before them, the platform's own floor: a lone process that sleeps to absolute 1 ms
 deadlines (as the emulator's ticks do) and records how late it wakes (``timer``
@@ -23,6 +26,11 @@ max). Variants: the bridge's ``io_mode`` (thread / guard / timer), the executor 
 bridge and controller (events / single), and CPU pinning with ``taskset``.
 
 Run: .venv/bin/python bench/bench_rig_latency.py [--duration S] [--configs NAME ...]
+or, by layout: --layouts in_loop,echo,topics,separate [--rate HZ] --seconds S --json FILE,
+which writes {"in_loop": {"p50_us", "p99_us", "max_us", "missed_pct"}, "echo": {...}, ...}
+(round trip, and missed = command not there at the next tick) and prints the targets
+(in_loop: missed <= 0.1 %, p99 <= 0.5 ms, missed within 3x of echo's in the same run).
+Layout names take ``-rt`` (SCHED_FIFO), ``-1core`` (all on CPU 0) or ``-1core-rt``.
 """
 
 from __future__ import annotations
@@ -76,14 +84,14 @@ def _echo(listen_port: int, target_port: int) -> None:
             return
 
 
-def _timer(duration: float, summary: str, spin: float = 200e-6) -> None:
-    """Wake at absolute 1 ms deadlines for ``duration`` s; write the lateness [us]."""
+def _timer(duration: float, summary: str, spin: float = 200e-6, rate: float = 1000.0) -> None:
+    """Wake at absolute 1 / rate deadlines for ``duration`` s; write the lateness [us]."""
     import gc
 
     gc.collect()
     gc.freeze()
-    period = 1_000_000
-    ticks = round(duration * 1000)
+    period = round(1e9 / rate)
+    ticks = round(duration * rate)
     late = [0] * ticks
     spin_ns = round(spin * 1e9)
     start = time.monotonic_ns() + period
@@ -126,7 +134,7 @@ class Config:
     """One measured set-up."""
 
     name: str
-    answerer: str  # timer | echo | bridge | composed
+    answerer: str  # timer | echo | bridge | composed | in_loop
     io_mode: str = 'thread'
     executor: str = 'events'
     #: taskset CPU lists of (emulator, bridge or echo, controller); '' = not pinned.
@@ -162,7 +170,27 @@ CONFIGS = {c.name: c for c in (
     Config('composed-poll-1core', 'composed', 'timer', cpus=('0', '0', '')),
     Config('composed-poll-1core-rt', 'composed', 'timer', cpus=('0', '0', ''),
            realtime=True),
+    Config('in_loop', 'in_loop'),
+    Config('in_loop-rt', 'in_loop', realtime=True),
+    Config('in_loop-1core', 'in_loop', cpus=('0', '0', '')),
+    Config('in_loop-1core-rt', 'in_loop', cpus=('0', '0', ''), realtime=True),
 )}
+#: --layouts names -> configurations (a suffix -rt, -1core, -1core-rt picks the variant).
+LAYOUTS = {'in_loop': 'in_loop', 'echo': 'echo', 'topics': 'composed', 'separate': 'thread',
+           'timer': 'timer'}
+
+
+def layout_config(name: str) -> Config:
+    """Return the configuration of a --layouts name such as in_loop or in_loop-1core-rt."""
+    base, _, variant = name.partition('-')
+    if base not in LAYOUTS:
+        msg = f'unknown layout {name!r} (one of {", ".join(LAYOUTS)}, with -rt, -1core...)'
+        raise ValueError(msg)
+    config = LAYOUTS[base] + (f'-{variant}' if variant else '')
+    if config not in CONFIGS:
+        msg = f'no variant {variant!r} of layout {base!r}'
+        raise ValueError(msg)
+    return CONFIGS[config]
 DEFAULT = ('timer', 'timer-rt', 'echo', 'echo-1core', 'thread', 'guard-single', 'poll',
            'thread-single', 'thread-1core', 'thread-ros1core', 'composed', 'composed-1core',
            'echo-rt',
@@ -208,7 +236,10 @@ class Diagnostics:
             if 'rig link' in status.name:
                 self.seconds.append({kv.key: kv.value for kv in status.values})
 
-    def graph_ready(self) -> bool:
+    def graph_ready(self, in_loop: bool = False) -> bool:
+        if in_loop:  # no subscriber of displacements: the law is in the bridge's loop
+            return (self.node.count_publishers('displacements') >= 1
+                    and self.node.count_publishers('actuation') >= 1)
         return (self.node.count_subscribers('displacements') >= 1
                 and self.node.count_publishers('actuation') >= 1)
 
@@ -235,7 +266,7 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
 
 
 def measure(config: Config, duration: float, warmup: float, work: Path,
-            diagnostics: Diagnostics) -> dict[str, Any]:
+            diagnostics: Diagnostics, rate: float = 1000.0) -> dict[str, Any]:
     """Run one configuration; the emulator's summary plus the bridge's figures."""
     bridge_port, target_port = _free_port(), _free_port()
     summary_path = work / f'{config.name}.json'
@@ -245,8 +276,8 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
     try:
         if config.answerer == 'timer':
             timer = subprocess.Popen(_pinned(config.cpus[0], [
-                *me, '--role', 'timer', '--timer', str(duration), str(summary_path)],
-                20 * config.realtime))
+                *me, '--role', 'timer', '--timer', str(duration), str(summary_path),
+                '--rate', str(rate)], 20 * config.realtime))
             children.append(timer)
             timer.wait(timeout=duration + 60)
             return json.loads(summary_path.read_text())
@@ -258,22 +289,24 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
             wait = []
         else:
             controller = [
-                '-p', 'sample_rate_hz:=1000.0', '-p', 'lockstep:=false',
+                '-p', f'sample_rate_hz:={rate}', '-p', 'lockstep:=false',
                 '-p', f'gain:={NOMINAL_PAIR[0]}', '-p', f'delay:={NOMINAL_PAIR[1]}',
                 '-p', 'max_delay:=0.5', '-p', 'watchdog_timeout:=0.5']
             bridge = [
                 '-p', f'listen_port:={bridge_port}', '-p', f'target_port:={target_port}',
-                '-p', f'io_mode:={config.io_mode}', '-p', 'sample_rate_hz:=1000.0',
-                '-p', 'expected_subscribers:=1', '-p', 'exit_when_done:=true']
+                '-p', f'io_mode:={config.io_mode}', '-p', f'sample_rate_hz:={rate}',
+                '-p', 'expected_subscribers:=1', '-p', 'exit_when_done:=true',
+                '-p', 'autostart:=true']
             roles = [('controller', controller, config.cpus[2]),
                      ('bridge', bridge, config.cpus[1])]
-            if config.answerer == 'composed':
+            if config.answerer in ('composed', 'in_loop'):
                 roles = [('rig_loop', [*controller, *bridge], config.cpus[1])]
             for role, args, cpus in roles:
                 log = (work / f'{config.name}-{role}.log').open('wb')
                 logs.append(log)
                 if role == 'rig_loop':
-                    command = [str(BIN / 'rig_loop'), '--ros-args', *args]
+                    layout = 'in_loop' if config.answerer == 'in_loop' else 'topics'
+                    command = [str(BIN / 'rig_loop'), '--layout', layout, '--ros-args', *args]
                 elif role == 'controller' and config.executor == 'events':
                     # The real node as it is installed (its main uses the EventsExecutor).
                     command = [str(BIN / 'dr_controller'), '--ros-args', *args]
@@ -284,7 +317,8 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                     _pinned(cpus, command, 10 * config.realtime), stdout=log,
                     stderr=subprocess.STDOUT))
             end = time.monotonic() + 60
-            while not diagnostics.graph_ready() and time.monotonic() < end:
+            while (not diagnostics.graph_ready(config.answerer == 'in_loop')
+                   and time.monotonic() < end):
                 diagnostics.spin(0.1)
             wait = ['--wait-for-bridge', '60']
         diagnostics.seconds.clear()
@@ -292,7 +326,8 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
             str(BIN / 'dr-rig-emulator'), str(SCENARIO), '--port', str(target_port),
             '--bridge-port', str(bridge_port), '--duration', str(duration + warmup),
             '--warmup', str(warmup), '--spin', str(config.spin), '--summary',
-            str(summary_path), '--priority', str(20 * config.realtime), *wait]),
+            str(summary_path), '--priority', str(20 * config.realtime),
+            '--set', f'plant_sim.sample_rate_hz={rate}', *wait]),
             stdout=subprocess.DEVNULL)
         children.append(emulator)
         while emulator.poll() is None:
@@ -337,14 +372,49 @@ def _print_row(config: Config, r: dict[str, Any]) -> None:
           f'{tick["p99"]:6.0f} {tick["max"]:7.0f} {r["counters"]["overruns"]:5d}', flush=True)
 
 
+def figures(r: dict[str, Any]) -> dict[str, float]:
+    """Return the figures of --json: round trip p50 / p99 / max [us], missed [%]."""
+    if 'tick_lateness_us' in r and 'round_trip_us' not in r:  # the timer: its lateness
+        tick = r['tick_lateness_us']
+        return {'p50_us': tick['p50'], 'p99_us': tick['p99'], 'max_us': tick['max'],
+                'missed_pct': 100 * r['late_over_period']}
+    rt = r['round_trip_us']
+    return {'p50_us': rt['p50'], 'p99_us': rt['p99'], 'max_us': rt['max'],
+            'missed_pct': 100 * r['missed_fraction']}
+
+
+def print_targets(by_layout: dict[str, dict[str, float]], rate: float) -> None:
+    """Print the targets of in_loop beside echo's figures of the same run."""
+    echo = by_layout.get('echo')
+    for name, f in by_layout.items():
+        if not name.startswith('in_loop'):
+            continue
+        checks = [f'missed {f["missed_pct"]:.3f} % <= 0.1 %: '
+                  f'{"met" if f["missed_pct"] <= 0.1 else "NOT met"}',
+                  f'p99 {f["p99_us"]:.0f} us <= 500 us: '
+                  f'{"met" if f["p99_us"] <= 500 else "NOT met"}']
+        if echo is not None:
+            bound = 3 * echo['missed_pct']
+            met = 'met' if f['missed_pct'] <= bound else 'NOT met'
+            checks.append(f'missed within 3x of echo\'s {echo["missed_pct"]:.3f} % '
+                          f'(<= {bound:.3f} %): {met}')
+        print(f'target {name} at {rate:g} Hz: ' + '; '.join(checks), flush=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=20.0,
+    parser.add_argument('--duration', '--seconds', type=float, default=20.0,
+                        dest='duration',
                         help='measured seconds per configuration (after the warm-up)')
     parser.add_argument('--warmup', type=float, default=2.0, help='seconds left out')
-    parser.add_argument('--configs', nargs='+', default=list(DEFAULT),
+    parser.add_argument('--configs', nargs='+', default=None,
                         choices=sorted(CONFIGS), help='configurations to run')
-    parser.add_argument('--json', type=Path, default=None, help='write all results here')
+    parser.add_argument('--layouts', default=None, metavar='LIST',
+                        help='comma-separated layouts: ' + ', '.join(LAYOUTS)
+                        + ' (each may end in -rt, -1core or -1core-rt); the --json file '
+                        'then holds p50_us, p99_us, max_us, missed_pct by layout')
+    parser.add_argument('--rate', type=float, default=1000.0, help='sample rate [Hz]')
+    parser.add_argument('--json', type=Path, default=None, help='write the results here')
     parser.add_argument('--role', choices=('timer', 'echo', 'bridge', 'controller'),
                         help=argparse.SUPPRESS)
     parser.add_argument('--timer', nargs=2, help=argparse.SUPPRESS)
@@ -353,20 +423,30 @@ def main() -> int:
     parser.add_argument('ros_args', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'timer':
-        _timer(float(args.timer[0]), args.timer[1])
+        _timer(float(args.timer[0]), args.timer[1], rate=args.rate)
         return 0
     if args.role == 'echo':
         _echo(*args.ports)
         return 0
     if args.role:
         return _ros_node(args.role, args.executor, args.ros_args)
+    if args.layouts is not None and args.configs is not None:
+        parser.error('--layouts or --configs, not both')
+    if args.layouts is not None:
+        try:
+            runs = [(name, layout_config(name))
+                    for name in args.layouts.replace(' ', '').split(',') if name]
+        except ValueError as err:
+            parser.error(str(err))
+    else:
+        runs = [(name, CONFIGS[name]) for name in (args.configs or DEFAULT)]
 
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(1, 101))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     load = os.getloadavg()
-    print(f'rig link at 1 kHz, {args.duration:g} s per configuration after {args.warmup:g} s '
-          f'of warm-up; {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} '
-          f'{load[2]:.2f}; ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}')
+    print(f'rig link at {args.rate:g} Hz, {args.duration:g} s per configuration after '
+          f'{args.warmup:g} s of warm-up; {os.cpu_count()} CPUs, load average {load[0]:.2f} '
+          f'{load[1]:.2f} {load[2]:.2f}; ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]}')
     print('round trip = emulator sends sample k -> receives the command answering k [us]; '
           'missed = command not there at tick k+1 [%]; link = of those, the ones whose '
           'answerer had >= T/2 [%]; bridge = its sample-in -> '
@@ -374,15 +454,14 @@ def main() -> int:
     print(f'{"config":18s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
           f'{"link%":>7} '
           f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5}')
-    results = {}
+    results: dict[str, Any] = {}
     diagnostics = Diagnostics()
     try:
         with tempfile.TemporaryDirectory(prefix='bench_rig_') as tmp:
-            for name in args.configs:
-                config = CONFIGS[name]
+            for name, config in runs:
                 try:
                     results[name] = measure(config, args.duration, args.warmup, Path(tmp),
-                                            diagnostics)
+                                            diagnostics, args.rate)
                 except (OSError, ValueError, KeyError) as err:
                     print(f'{name:18s} failed: {err}', flush=True)
                     continue
@@ -392,8 +471,13 @@ def main() -> int:
                     _print_row(config, results[name])
     finally:
         diagnostics.close()
+    by_layout = {name: figures(r) for name, r in results.items()}
+    load = os.getloadavg()
+    print(f'load average at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
+    print_targets(by_layout, args.rate)
     if args.json:
-        args.json.write_text(json.dumps(results, indent=1) + '\n')
+        document = by_layout if args.layouts is not None else results
+        args.json.write_text(json.dumps(document, indent=1) + '\n')
     return 0
 
 
