@@ -236,3 +236,21 @@ def test_dr_experiment_refuses_a_lockstep_scenario_on_a_rig(tmp_path):
                str(ROOT / 'config' / 'paper_sim.yaml'), '--plant', 'rig', '--out', str(tmp_path)]
     result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "needs 'realtime'" in result.stderr
+
+
+def test_dr_experiment_reports_a_bridge_that_cannot_configure(tmp_path):
+    # The bridge's listen port is taken: its configure transition fails, dr-experiment
+    # says so with the bridge's own line, and nothing is left running.
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(('127.0.0.1', 0))
+        port = taken.getsockname()[1]
+        command = [str(Path(sys.executable).with_name('dr-experiment')),
+                   str(ROOT / 'config' / 'rig_emulated.yaml'), '--plant', 'rig', '--emulator',
+                   '--rig-ports', str(port), '47381', '--out', str(tmp_path / 'rig'),
+                   '--set', 'plant_sim.duration=3.0', '--no-plots', '--quiet']
+        result = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert 'hardware_bridge: configure failed; it is unconfigured now' in result.stderr
+    assert f'cannot bind 127.0.0.1:{port} (Address already in use)' in result.stderr
