@@ -19,6 +19,7 @@ CONSOLE_SCRIPTS = [
     'dr-export = dr_adaptation.cli.export:main',
     'dr-experiment = dr_adaptation.cli.experiment:main',
     'dr-study = dr_adaptation.cli.study:main',
+    'dr-identify = dr_adaptation.cli.identify:main',
 ]
 
 # The repository's config/*.yaml; config/ is at the repository root, two levels up. The

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -44,3 +45,15 @@ def output_dir(path: str) -> Path:
     except OSError as err:
         fail(f'--out {directory}: cannot write there ({err.strerror})')
     return directory
+
+
+def nominal_sets(directory: str | None, overrides: Sequence[str]) -> list[str]:
+    """``--set`` items of ``--nominal-from DIR`` (dr-identify's values), then ``overrides``."""
+    if directory is None:
+        return list(overrides)
+    from ..identify import IdentificationError, read_identified
+
+    try:
+        return read_identified(directory, overrides)
+    except IdentificationError as err:
+        fail(str(err))

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from ..scenario import ScenarioError, load_scenario
-from .common import fail, output_dir
+from .common import fail, nominal_sets, output_dir
 from .report_text import write_results
 
 if TYPE_CHECKING:
@@ -58,6 +58,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.NAME=VALUE',
                         help='override a parameter (repeatable)')
+    parser.add_argument('--nominal-from', metavar='DIR', default=None,
+                        help='the nominal values identified by dr-identify into DIR '
+                        '(DIR/identified.json); --set items still win')
     parser.add_argument('--in-process', action='store_true',
                         help='run all nodes in this process on one executor')
     parser.add_argument('--domain-id', type=int, default=None,
@@ -92,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..runner import check_record_fits
 
     try:
-        scenario = load_scenario(args.scenario, args.set)
+        scenario = load_scenario(args.scenario, nominal_sets(args.nominal_from, args.set))
         check_record_fits(scenario)  # the monitor keeps the whole run
     except ScenarioError as err:
         fail(str(err))

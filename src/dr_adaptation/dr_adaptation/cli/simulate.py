@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 
 from ..scenario import ScenarioError, load_scenario
-from .common import fail, output_dir
+from .common import fail, nominal_sets, output_dir
 from .report_text import write_results
 
 
@@ -25,12 +25,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--set', action='append', default=[], metavar='NODE.NAME=VALUE',
                         help='override a parameter, e.g. adaptation_supervisor.correction.'
                         'strategy=single_step (repeatable)')
+    parser.add_argument('--nominal-from', metavar='DIR', default=None,
+                        help='the nominal values identified by dr-identify into DIR '
+                        '(DIR/identified.json); --set items still win')
     parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
     args = parser.parse_args(argv)
     from ..runner import check_record_fits, run_scenario
 
     try:
-        scenario = load_scenario(args.scenario, args.set)
+        scenario = load_scenario(args.scenario, nominal_sets(args.nominal_from, args.set))
         check_record_fits(scenario)
     except ScenarioError as err:
         fail(str(err))
