@@ -6,7 +6,8 @@ The method (docs/identification.md has the equations):
    samples (the angle of their analytic signal, smoothed by a polynomial in t), so a
    bag of a rig needs no sweep law: w(t) = phi'(t), alpha(t) = phi''(t).
 2. **Frequency response.** The record is cut into windows of L samples. In each window
-   x_p, x_a and f are fitted by least squares with ``Re(X e^{i phi}) + offset``; the
+   x_p, x_a and f are fitted by least squares with ``Re((X + X' s) e^{i phi}) + offset``
+   (s the time from the window's centre); the
    ratios H_p = X_p / F and H_a = X_a / F are the measured frequency responses at the
    window's frequency, and the residual of each fit gives their standard error.
 3. **Model.** The closed-form frequency response of (1), G(w) = Z(w)^-1 b_f with
@@ -298,9 +299,9 @@ def estimate_response(x_p: ArrayLike, x_a: ArrayLike, force: ArrayLike, sample_r
         window = WINDOW_CYCLES / lowest
     length = int(round(window * sample_rate_hz))
     count = xp.size // length
-    if length < 8 or count < 8:
+    if length < 16 or count < 8:
         msg = (f'too few samples: {xp.size} samples make {count} windows of {length} '
-               '(at least 8 windows of 8 samples are needed)')
+               '(at least 8 windows of 16 samples are needed)')
         raise IdentificationError(msg)
     used = count * length
 
@@ -308,12 +309,16 @@ def estimate_response(x_p: ArrayLike, x_a: ArrayLike, force: ArrayLike, sample_r
         return v[:used].reshape(count, length)
 
     phi = blocks(phase.phi)
-    basis = np.stack([np.cos(phi), np.sin(phi), np.ones_like(phi)], axis=-1)  # (W, L, 3)
+    # cos, sin, and their slopes across the window (the envelope changes within it: left
+    # in the residual it would pass for noise), and an offset.
+    ramp = np.broadcast_to(np.linspace(-1.0, 1.0, length), phi.shape)
+    cos, sin = np.cos(phi), np.sin(phi)
+    basis = np.stack([cos, sin, ramp * cos, ramp * sin, np.ones_like(phi)], axis=-1)
     normal = np.einsum('wli,wlj->wij', basis, basis)
     data = np.stack([blocks(xp), blocks(xa), blocks(f)], axis=-1)  # (W, L, 3 channels)
     coef = np.linalg.solve(normal, np.einsum('wli,wlc->wic', basis, data))
     residual = data - np.einsum('wli,wic->wlc', basis, coef)
-    variance = np.einsum('wlc,wlc->wc', residual, residual) / (length - 3)
+    variance = np.einsum('wlc,wlc->wc', residual, residual) / (length - basis.shape[-1])
     inverse = np.linalg.inv(normal)
     # x = a cos(phi) + b sin(phi) = Re((a - i b) e^{i phi}): X = a - i b.
     amplitude = coef[:, 0, :] - 1j * coef[:, 1, :]
@@ -440,8 +445,10 @@ def fit_plant(response: SweepResponse, n_chain: int = 0,
                            ftol=1e-12, gtol=1e-12, max_nfev=200 * p)
     m = result.fun.size
     chi2 = float(result.fun @ result.fun) / max(1, m - p)
+    # The weights are estimated per window; a chi-square below 1 does not shrink the errors.
+    scale_errors = max(chi2, 1.0)
     jac = result.jac
-    covariance = np.linalg.pinv(jac.T @ jac) * chi2
+    covariance = np.linalg.pinv(jac.T @ jac) * scale_errors
     std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     return Identification(parameter_names(n_chain), result.x, std, covariance, chi2, response,
                           x0, n_chain, int(result.nfev))
