@@ -107,11 +107,10 @@ def main() -> int:
 
     # (c) family
     sys.path.insert(0, str(ROOT / 'test' / 'dr_adaptation'))
-    from test_identify import _family_sweep  # the test's sweep design
-
     from dr_adaptation.spectrum import coupled_spectrum
     from dr_adaptation.summary import effective_pair
     from dr_adaptation.tuning import tuned_pair
+    from test_identify import _family_sweep  # the test's sweep design
 
     def realised_sigma(case, absorber) -> float:  # type: ignore[no-untyped-def]
         pair = tuned_pair(absorber.mass, absorber.total_stiffness, absorber.total_damping,
@@ -122,9 +121,11 @@ def main() -> int:
 
     count = 4 if args.quick else args.family
     met = tried = 0
-    print(f'(c) family cases 0..{count - 1} (sweep at eta = 0.1 from the nominal values, at '
-          f'most {args.max_duration:g} s):')
-    for index in range(count):
+    print(f'(c) family cases 0..{count - 1}, 43, 47, 50 (sweep at eta = 0.1 from the nominal '
+          f'values, at most {args.max_duration:g} s):')
+    # 43, 47, 50: the cases of the first 60 with a sweep under 400 s whose realised pair
+    # of the real values is stable (on the others even that pair is unstable).
+    for index in [*range(count), *([] if args.quick else [43, 47, 50])]:
         plant_sweep, case = _family_sweep(index)
         if plant_sweep.plant.duration > args.max_duration:
             print(f'    case {index:2d}: sweep would last {plant_sweep.plant.duration:.0f} s, '

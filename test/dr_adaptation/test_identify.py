@@ -232,9 +232,12 @@ def _family_sweep(index: int):
     return scenario_from_document(apply_overrides(case.document, sets), f'case {index}'), case
 
 
-#: Family cases (of the first 16, ten have a sweep of at most 400 s at half the fastest rate
-#: that would do; the bench runs all ten): four of them.
-FAMILY_CASES = [0, 2, 6, 7]
+#: Family cases: of the first 16, ten have a sweep of at most 400 s at half the fastest
+#: rate that would do (the bench runs all ten); 0, 2 and 7 of them. On most family plants
+#: the realised pair of even the real values is unstable (the coupling to the primary
+#: and the actuator's errors); case 50 is one of the few (of the first 60) where it is
+#: stable with a sweep under 400 s.
+FAMILY_CASES = [0, 2, 7, 50]
 
 
 @pytest.mark.parametrize('index', FAMILY_CASES)
@@ -252,8 +255,8 @@ def test_family_plants_identify_within_the_targets(index):
     assert np.all(error[MASSES_STIFFNESSES] < 0.01), error
     assert np.all(error[DAMPINGS] < 0.10), error
     assert np.all(np.abs(ident.values - real) < 3 * ident.std), (ident.values - real) / ident.std
-    # The realised nominal pair of the identified values is stable where that of the
-    # real values is (the actuator's own errors can make both unstable).
+    # The realised nominal pair of the identified values has the decay of that of the
+    # real values (spectrum of (5)), so it is stable where that one is.
     _, absorber = ident.plant
     frequency = case.supervisor.nominal.frequency_hz
 
@@ -262,8 +265,10 @@ def test_family_plants_identify_within_the_targets(index):
         g, tau = effective_pair(case.plant, float(pair.gain), float(pair.delay))
         return coupled_spectrum(case.plant.primary, case.plant.absorber, g, tau).spectral_abscissa
 
-    if realised_sigma(case.plant.absorber) < 0:
-        assert realised_sigma(absorber) < 0
+    real_sigma, identified_sigma = realised_sigma(case.plant.absorber), realised_sigma(absorber)
+    assert abs(identified_sigma - real_sigma) < 0.02, (identified_sigma, real_sigma)
+    if real_sigma < 0:
+        assert identified_sigma < 0
 
 
 # --------------------------------------------------------------------------- the tool
