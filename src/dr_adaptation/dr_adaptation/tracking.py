@@ -67,7 +67,10 @@ class ChirpEstimate(NamedTuple):
     std_error_hz: float  #: standard error of ``frequency_hz`` [Hz]
     std_rate_hz_per_s: float  #: standard error of ``rate_hz_per_s`` [Hz/s]
     amplitude: float  #: sqrt(a^2 + b^2) [unit of the signal]
-    residual: float  #: RMS of the fit residual over ``amplitude`` (1 = no fit)
+    #: RMS of what the chirp leaves, less a slow change of its amplitude, over
+    #: ``amplitude``: the share of the window that is not one chirp (a second tone, a
+    #: free response, a step); the amplitude of a forced response may drift.
+    residual: float
 
 
 def _chirp(parameters: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -143,11 +146,20 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
         msg = f'chirp fit near {guess_hz:.6g} Hz is singular (no signal at that frequency?)'
         raise FrequencyError(msg)
     covariance = (vt.T / singular**2) @ vt * residual_variance
-    end = t[-1]
+    # The amplitude of x_a changes along a ramp; its slow change (terms t^i cos, t^i sin,
+    # i = 1, 2, which a frequency fit cannot include: t sin is d/df of cos) is not
+    # what the residual should count.
+    theta = 2.0 * math.pi * (frequency * t + 0.5 * rate * t * t)
+    tau = t / max(abs(end_time := float(t[-1])), 1e-300)
+    drift = np.column_stack([tau * np.cos(theta), tau * np.sin(theta),
+                             tau * tau * np.cos(theta), tau * tau * np.sin(theta)])
+    left = x - _chirp(fit.x, t)[0]
+    left = left - drift @ np.linalg.lstsq(drift, left, rcond=None)[0]
+    end = end_time
     var_end = covariance[3, 3] + end * end * covariance[4, 4] + 2.0 * end * covariance[3, 4]
     return ChirpEstimate(frequency + rate * end, rate, math.sqrt(max(float(var_end), 0.0)),
                          math.sqrt(max(float(covariance[4, 4]), 0.0)), amplitude,
-                         math.sqrt(residual_variance) / amplitude)
+                         math.sqrt(float(np.mean(left * left))) / amplitude)
 
 
 class PhasorPoint(NamedTuple):
