@@ -9,13 +9,20 @@
     (``BatchDelayBuffer``, ``delayed_feedback``, ``saturate``). Baseline: the same RK4
     vectorised naively with numpy over the scenarios (timed on fewer samples and
     extrapolated).
+(c) A drifting excitation against the constant one, measured in the same run
+    (interleaved, best of ``--repeats``): the default plant's ``SampledPlant`` read /
+    write alone, and the whole offline experiment (``run_scenario`` on
+    config/paper_sim.yaml) with the excitation constant, a sweep from t = 0
+    (``sweep_rate_hz_per_s`` 0.05), a ramp profile (0.05 Hz/s from 25 s to 45 s) and a
+    +2 % step profile (at 30 s, in 1 ms, knots between samples). Target: a drifting
+    run no slower than 2x the constant one.
 
 Timings drift between runs on a shared machine: each figure is the best of
 ``--repeats`` runs, and the baselines are measured in the same run for ratios.
 
 Usage::
 
-    PYTHONPATH=src/dr_plant_sim:src/dr_controller python bench/bench_plant.py [--quick]
+    .venv/bin/python bench/bench_plant.py [--quick] [--sections abc]
 """
 
 from __future__ import annotations
@@ -252,6 +259,58 @@ def numpy_rk4_batch(count: int, n: int) -> float:
     return float(np.abs(xp).mean())
 
 
+# -- (c) drifting excitation ---------------------------------------------------------
+
+#: Overrides of config/paper_sim.yaml for each excitation of (c).
+DRIFT_CASES: dict[str, list[str]] = {
+    'constant 7.5 Hz': [],
+    'sweep 0.05 Hz/s from 0 s': ['plant_sim.excitation.sweep_rate_hz_per_s=0.05'],
+    'ramp 0.05 Hz/s, 25-45 s': [
+        'plant_sim.excitation.frequency_profile.times=[25.0, 45.0]',
+        'plant_sim.excitation.frequency_profile.frequencies_hz=[7.5, 8.5]'],
+    'step +2 % at 30 s in 1 ms': [
+        'plant_sim.excitation.frequency_profile.times=[30.0004, 30.0014]',
+        'plant_sim.excitation.frequency_profile.frequencies_hz=[7.5, 7.65]'],
+}
+
+
+def drift_section(repeats: int, duration: float) -> None:
+    from pathlib import Path
+
+    from dr_adaptation.runner import run_scenario
+    from dr_adaptation.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / 'config' / 'paper_sim.yaml'
+    scenarios = {name: load_scenario(path, [*overrides, f'plant_sim.duration={duration}'])
+                 for name, overrides in DRIFT_CASES.items()}
+    plants = {name: SampledPlant(s.plant) for name, s in scenarios.items()}
+    run_scenario(scenarios['constant 7.5 Hz'])  # imports and caches out of the timing
+    plant_times = {name: math.inf for name in scenarios}
+    run_times = dict(plant_times)
+    for _ in range(repeats):  # interleaved: a load change hits every case alike
+        for name, scenario in scenarios.items():
+            start = time.perf_counter()
+            plant_only(plants[name])
+            plant_times[name] = min(plant_times[name], time.perf_counter() - start)
+            start = time.perf_counter()
+            run_scenario(scenario)
+            run_times[name] = min(run_times[name], time.perf_counter() - start)
+    n = plants['constant 7.5 Hz'].n_samples
+    base_plant, base_run = plant_times['constant 7.5 Hz'], run_times['constant 7.5 Hz']
+    print(f'\n(c) drifting excitation, config/paper_sim.yaml, {n} samples, best of {repeats} '
+          '(interleaved)')
+    print(f'  {"excitation":28s} {"plant read+write":>22s} {"offline experiment":>24s}')
+    worst = 0.0
+    for name in scenarios:
+        p, r = plant_times[name], run_times[name]
+        worst = max(worst, r / base_run) if name != 'constant 7.5 Hz' else worst
+        print(f'  {name:28s} {p:8.3f} s ({p / base_plant:4.2f}x) {p / n * 1e6:5.2f} us'
+              f' {r:9.3f} s ({r / base_run:4.2f}x)')
+    verdict = 'met' if worst <= 2.0 else 'NOT met'
+    print(f'  target: a drifting experiment <= 2x the constant one: {verdict} '
+          f'(worst {worst:.2f}x)')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--samples', type=int, default=50_000)
@@ -260,6 +319,8 @@ def main() -> None:
     parser.add_argument('--baseline-samples', type=int, default=5_000,
                         help='samples of the naive numpy batch baseline (extrapolated)')
     parser.add_argument('--quick', action='store_true', help='small sizes, one repeat')
+    parser.add_argument('--sections', default='abc',
+                        help='which sections to run, e.g. c (default abc)')
     args = parser.parse_args()
     if args.quick:
         args.samples, args.scenarios, args.repeats, args.baseline_samples = 5000, 100, 1, 1000
@@ -274,6 +335,16 @@ def main() -> None:
     print(f'  python {platform.python_version()}, numpy {np.__version__}, '
           f'scipy {scipy.__version__}, OPENBLAS_NUM_THREADS={os.environ["OPENBLAS_NUM_THREADS"]}')
 
+    if 'c' in args.sections:
+        drift_section(args.repeats, duration)
+    if 'a' in args.sections:
+        single_section(args, n)
+    if 'b' in args.sections:
+        batch_section(args, n)
+
+
+def single_section(args: argparse.Namespace, n: int) -> None:
+    duration = n / 1000.0
     config = default_config(duration=duration)
     print(f'\n(a) one scenario, {n} samples (default plant, 1 kHz, '
           f'passive then the nominal DR from {DR_START_S:g} s), best / median of {args.repeats}')
@@ -298,6 +369,10 @@ def main() -> None:
     verdict = 'met' if scaled < 0.2 else 'NOT met'
     print(f'  target < 0.2 s for 50,000 samples: {verdict} ({scaled:.3f} s, scaled to 50,000)')
 
+
+
+def batch_section(args: argparse.Namespace, n: int) -> None:
+    duration = n / 1000.0
     count = args.scenarios
     print(f'\n(b) {count} scenarios x {n} samples (k_a spread +-5 %), plant + controller law')
     start = time.perf_counter()

@@ -222,3 +222,19 @@ def test_batch_runs_profiles_as_single_plants() -> None:
     for s, plant in enumerate(singles):
         z = plant.true_state
         assert np.abs(batch.true_state[s] - z).max() <= 1e-12 * np.abs(z).max()
+
+
+def test_chunking_does_not_change_a_profiled_run() -> None:
+    # Chunks end inside and around the step's knot interval (k = 300).
+    config = PlantSimConfig(excitation=profiled(7.0, (0.30025, 0.30065), (7.0, 8.4)),
+                            duration=0.5)
+    runs = []
+    for chunk in (7, 300, 301, 4096):
+        plant = SampledPlant(config, chunk_size=chunk)
+        x = []
+        for k in range(plant.n_samples):
+            x.append(plant.read().x_p)
+            plant.write(0.01 * math.sin(0.1 * k))
+        runs.append(np.array(x))
+    for run in runs[1:]:
+        np.testing.assert_array_equal(run, runs[0])
