@@ -23,6 +23,8 @@ from .tuning import tuned_pair
 
 #: Excitation cycles in each RMS of the summary.
 SUMMARY_CYCLES = 3
+#: Span of ``rms.tail`` [s]: the end of the run, where a drifting frequency is judged.
+TAIL_SECONDS = 10.0
 
 
 def summary_window(sample_rate_hz: float, frequency_hz: float) -> int:
@@ -59,6 +61,16 @@ def effective_pair(plant: PlantSimConfig, gain: float, delay: float) -> tuple[fl
     actuator = plant.actuator
     return (actuator.gain_scale * gain,
             delay + actuator.extra_delay + 0.5 * plant.sample_period)
+
+
+def tail_rms(x_p: ArrayLike, sample_rate_hz: float, seconds: float = TAIL_SECONDS) -> float:
+    """RMS of x_p over its last ``seconds`` [m]: round(seconds f_s) samples, or all of it.
+
+    NaN for an empty record.
+    """
+    x = np.asarray(x_p, dtype=float)
+    length = max(1, min(x.size, round(seconds * sample_rate_hz)))
+    return rms(x[x.size - length:])
 
 
 def window_rms(x_p: np.ndarray, end_sample: int, length: int) -> float:
@@ -101,8 +113,9 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
     -------
     dict
         ``desired_pair``, ``nominal_pair``, ``final_pair``, ``rms`` (``passive``,
-        ``nominal_dr``, ``after_step``, and ``final``: after the last step or undone
-        step), ``steps``, ``spectrum`` (for the desired pair on the real plant, with
+        ``nominal_dr``, ``after_step``, ``final``: after the last step or undone
+        step, and ``tail``: over the last :data:`TAIL_SECONDS` of the run),
+        ``steps``, ``spectrum`` (for the desired pair on the real plant, with
         ``final_effective`` for the realised final pair) and ``reduction`` (of
         ``final``).
     """
@@ -153,7 +166,7 @@ def experiment_summary(plant: PlantSimConfig, supervisor: SupervisorConfig,
         'final_pair': pair_dict(*final),
         'frequency_hz': frequency,
         'rms': {'passive': passive, 'nominal_dr': nominal_dr, 'after_step': after_step,
-                'final': final_rms},
+                'final': final_rms, 'tail': tail_rms(x, fs)},
         'reduction': {
             'final_vs_nominal_dr': 1.0 - final_rms / reference if reference else math.nan,
             'final_vs_nominal_dr_db': (20.0 * math.log10(final_rms / reference)

@@ -35,6 +35,10 @@ def print_summary(summary: dict[str, Any]) -> None:
     print(f'rightmost root of (5), desired pair: {spectrum["rightmost_root_re"]:.4g} '
           f'+/- {spectrum["rightmost_root_im"]:.4g}j 1/s, T_s = '
           f'{spectrum["settling_time"]:.3g} s, T_c = {spectrum["correction_interval"]:.3g} s')
+    if 'tail' in levels:
+        from ..summary import TAIL_SECONDS
+
+        print(f'RMS(x_p) over the last {TAIL_SECONDS:g} s of the run: {levels["tail"]:.3e} m')
     print(f'final state: {summary["final_state"]}')
 
 
