@@ -1,0 +1,115 @@
+# The emulated rig with a slow drift of the excitation frequency: config/rig_emulated.yaml
+# (run in real time by dr-rig-emulator behind the hardware_bridge node, 1e-6 m RMS sensor
+# noise and 0.5e-6 m resolution on x_p and x_a; its supervisor section, tuned for that
+# noise floor) with the frequency ramping by 0.01 Hz/s from 30 s to 50 s (7.5 Hz to
+# 7.7 Hz, the end of the run), after the corrections have reached the noise floor (offline,
+# step 2 at about 25 s, then (32) holds). summary.json's rms.tail (the last 10 s, 40-50 s)
+# is taken during the ramp. What differs from config/rig_emulated.yaml is marked
+# "drift:"; what differs from config/paper_sim.yaml, "rig:". A ROS 2 parameter file for
+# every node (--ros-args --params-file config/rig_emulated_drift.yaml) and the offline
+# tools (dr-simulate reads it too and ignores mode).
+plant_sim:
+  ros__parameters:
+    primary:            # the real primary structure
+      mass: 2.0         # m_p [kg]
+      stiffness: 8000.0 # k_p [N/m]
+      damping: 4.0      # c_p [N s/m]
+      chain:            # extra primary masses (Appendix B); empty = 2DOF
+        masses: []
+        stiffnesses: []
+        dampings: []
+    absorber:           # the real absorber
+      mass: 0.5               # m_a [kg]
+      stiffness: 800.0        # k_a [N/m], coupling to the primary
+      damping: 1.5            # c_a [N s/m]
+      ground_stiffness: 50.0  # k_g [N/m]
+      ground_damping: 0.3     # c_g [N s/m]
+    excitation:
+      amplitude: 2.0          # [N]
+      frequency_hz: 7.5       # real excitation frequency at t = 0 [Hz]
+      sweep_rate_hz_per_s: 0.0  # must be 0 beside a frequency profile
+      frequency_profile:      # drift: straight lines through (0 s, frequency_hz) and these
+        times: [30.0, 50.0]         # [s]
+        frequencies_hz: [7.5, 7.7]  # [Hz]: flat to 30 s, then 0.01 Hz/s
+    actuator:                 # error (b): how the command is realised
+      gain_scale: 0.95        # g~ = 0.95 g
+      extra_delay: 0.0008     # tau~ = tau + 0.8 ms [s]
+      max_force: 0.0          # [N], 0 = no limit
+    sensor:
+      noise_std: 1.0e-6       # [m] rig: sensor noise RMS
+      resolution: 0.5e-6      # [m] rig: quantisation step
+    sample_rate_hz: 1000.0
+    duration: 50.0            # [s]
+    seed: 1
+    mode: realtime            # rig: wall-clock time (the emulator is real time)
+    lockstep:
+      command_timeout: 10.0   # [s] wall time to wait for a command before failing
+      start_timeout: 60.0     # [s] wall time to wait for the other nodes at start
+      expected_subscribers: 2 # dr_controller and adaptation_supervisor
+      wait_for_nodes: [dr_controller, adaptation_supervisor] # by name, in the plant's namespace
+      clock_every: 10         # publish /clock every 10 samples
+    exit_when_done: true
+
+dr_controller:
+  ros__parameters:
+    gain: 0.0                 # [N/m]; the supervisor sets the pair
+    delay: 0.0                # [s]
+    enabled: true
+    max_force: 0.0            # [N], 0 = no limit
+    max_delay: 0.5            # [s], the delay buffer
+    sample_rate_hz: 1000.0
+    watchdog_timeout: 0.5     # [s] of wall time without a sample -> u = 0
+    lockstep: false           # rig: answer each sample as it arrives
+    supervisor_timeout: 3.0   # [s] a silent supervisor is given up, the pair kept (< lockstep.command_timeout)
+    pair_from_sample: -1      # set by the supervisor with each pair
+    max_abs_displacement: 1.0 # [m] larger or NaN samples are rejected
+
+adaptation_supervisor:
+  ros__parameters:
+    nominal:                  # what the controller is tuned with (hat values)
+      absorber_mass: 0.52
+      absorber_stiffness: 780.0
+      absorber_damping: 1.3
+      ground_stiffness: 45.0
+      ground_damping: 0.25
+      frequency_hz: 7.53      # detected f^ [Hz]; 0 = detect from the data
+      primary:                # nominal primary, for the spectrum of (5) / T_c (29)
+        mass: 2.0
+        stiffness: 8000.0
+        damping: 4.0
+        chain:
+          masses: []
+          stiffnesses: []
+          dampings: []
+    schedule:
+      dr_on_time: 5.0               # nominal DR from here [s]
+      correction_start_time: 15.0   # first correction [s]
+    correction:
+      strategy: recursive     # recursive | single_step | off
+      cycles_per_window: 3    # N_c
+      interval: 5.0           # T_c [s]; 0 = from (29)
+      max_steps: 0            # 0 = no limit
+    thresholds:
+      settle_fraction: 0.02   # eps of T_s = ln(eps)/sigma (29)
+      # rig: the paper's (30) compares the samples of two cycles of x_p, so noise alone
+      # gives a mismatch of about sqrt(2) noise_std / RMS(x_p) (0.17 at RMS 8e-6 m): at
+      # 0.05 it never passes after step 1. The harmonic measure compares the phasors
+      # of the two cycles at f^ (what (22) uses), which noise moves about 8 times less:
+      # offline, seeds 1-40 all take step 2 at 25.0-25.7 s and then hold at (32).
+      steady_state: 0.05      # (30)
+      steady_state_measure: harmonic  # rig: waveform (the paper) | harmonic
+      upper: 1.0              # (31) RMS(x_p)/RMS(x_a) (about 1e-3 here once the DR is on)
+      # rig: the x_p windows read 1.0e-6 m RMS of noise (and quantisation) alone and
+      # 2.1e-6 m after step 2; below 3e-6 m a step would mostly fit noise, so hold.
+      lower: 3.0e-6           # (32) RMS(x_p) [m]
+      converged_step: 0.0     # relative step below which it holds; 0 = never
+    safety:
+      max_displacement: 0.05  # [m]
+      growth_factor: 3.0
+      growth_windows: 4
+      revert_growth: 1.2      # undo a step after which RMS(x_p) > 1.2x its own (0 = never)
+    detection:
+      window: 2.0             # [s]
+    sample_rate_hz: 1000.0
+    controller_node: dr_controller
+    service_timeout: 5.0      # [s] for the controller to accept a pair
