@@ -108,6 +108,17 @@ adaptation_supervisor:
       revert_growth: 1.2      # undo a step after which RMS(x_p) > 1.2x its own (0 = never)
     detection:
       window: 2.0             # [s]
+    tracking:                 # frequency tracking (docs/tracking.md)
+      mode: track               # track: f^ and its rate from x_a, the pair retuned as f^ moves
+      window: 4.0             # [s] of x_a per chirp fit (T1)
+      update_periods: 1       # periods between estimates (and retunes)
+      max_residual: 0.05      # an estimate whose fit leaves more is not taken
+      retune_tolerance: 0.0002  # retune when the predicted f^ moved by this fraction
+      mass_uncertainty: 0.1   # prior std of M = m_a/s in (T3), relative to m^_a
+      delay_uncertainty: 0.002  # [s] prior std of the actuator's extra delay d in (T3)
+      band: 0.002             # one measured point of (T3) per band of this relative width
+    tuning:
+      branch: positive        # positive (the paper's) | negative | auto (better root of (5))
     sample_rate_hz: 1000.0
     controller_node: dr_controller
     service_timeout: 5.0      # [s] for the controller to accept a pair

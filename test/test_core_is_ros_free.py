@@ -18,7 +18,7 @@ CORE = [
     'dr_adaptation.study.family', 'dr_adaptation.study.labels', 'dr_adaptation.study.outcome',
     'dr_adaptation.study.execute', 'dr_adaptation.study.outputs', 'dr_adaptation.study.figures',
     'dr_adaptation.cli.study', 'dr_adaptation.parameter_reference', 'dr_adaptation.verdict',
-    'dr_adaptation.identify', 'dr_adaptation.cli.identify',
+    'dr_adaptation.identify', 'dr_adaptation.cli.identify', 'dr_adaptation.tracking',
 ]
 
 BLOCKED = ['rclpy', 'rcl_interfaces', 'dr_interfaces', 'std_msgs', 'builtin_interfaces']

@@ -22,9 +22,14 @@ def section(name: str, node: str) -> dict:
 @pytest.mark.parametrize(('name', 'base'), [('paper_sim_drift.yaml', 'paper_sim.yaml'),
                                             ('paper_sim_step.yaml', 'paper_sim.yaml'),
                                             ('rig_emulated_drift.yaml', 'rig_emulated.yaml')])
-def test_only_the_excitation_differs_from_the_base(name: str, base: str) -> None:
-    for node in ('dr_controller', 'adaptation_supervisor'):
-        assert section(name, node) == section(base, node), node
+def test_only_the_excitation_and_the_tracking_differ_from_the_base(name: str,
+                                                                   base: str) -> None:
+    assert section(name, 'dr_controller') == section(base, 'dr_controller')
+    supervisor = section(name, 'adaptation_supervisor')['ros__parameters']
+    reference = section(base, 'adaptation_supervisor')['ros__parameters']
+    assert supervisor['tracking'].pop('mode') == 'track'
+    assert reference['tracking'].pop('mode') == 'off'
+    assert supervisor == reference
     plant, reference = section(name, 'plant_sim'), section(base, 'plant_sim')
     plant['ros__parameters'].pop('excitation')
     reference['ros__parameters'].pop('excitation')

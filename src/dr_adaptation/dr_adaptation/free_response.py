@@ -100,6 +100,36 @@ def block_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
     return np.asarray(np.sqrt(energy / blocks.shape[1]), dtype=float)
 
 
+def free_part(x_p: FloatArray, sample_rate_hz: float, frequency_hz: float) -> float:
+    """RMS of the free part of a window of x_p over RMS(x_p), sensor noise removed.
+
+    The window is cut into whole blocks of one period 1/f^ (the newest samples), each
+    fitted with :func:`block_basis` as the monitor does; what the fit leaves is the
+    free response plus noise. A free response of the structure is smooth at the sample
+    rate (its sample-to-sample differences are 2 sin(pi f / f_s) of it), white noise is
+    not (its differences have twice its variance), so the noise variance is taken as
+    half the mean squared difference of the residual and removed from its mean square.
+
+    Returns
+    -------
+    float
+        sqrt(max(mean(e^2) - mean(diff(e)^2) / 2, 0)) / RMS(x_p); 0 for a zero window,
+        NaN for a window shorter than one block.
+    """
+    block = max(4, round(sample_rate_hz / frequency_hz))
+    count = x_p.size // block
+    if count < 1:
+        return math.nan
+    blocks = np.asarray(x_p[x_p.size - count * block:], dtype=float).reshape(count, block)
+    scale = math.sqrt(float(np.mean(blocks * blocks)))
+    if scale == 0:
+        return 0.0
+    q = orthonormal_basis(block_basis(block, sample_rate_hz, frequency_hz))
+    left = blocks - (blocks @ q) @ q.T
+    noise = 0.5 * float(np.mean(np.diff(left, axis=1) ** 2))
+    return math.sqrt(max(float(np.mean(left * left)) - noise, 0.0)) / scale
+
+
 def log_slope(t: FloatArray, y: FloatArray) -> tuple[float, float]:
     """Least-squares slope of y against t and its standard error (inf for 2 points)."""
     n = t.size

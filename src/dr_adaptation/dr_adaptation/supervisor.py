@@ -42,7 +42,7 @@ from .correction import (
     rms,
     single_step,
 )
-from .free_response import FreeResponseAssessment, FreeResponseMonitor
+from .free_response import FreeResponseAssessment, FreeResponseMonitor, free_part
 from .frequency import FrequencyError
 from .tracking import PhasorModel, PhasorPoint, estimate_chirp
 from .tuning import pair_from_phasor
@@ -119,6 +119,8 @@ def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gai
 
 #: After this many steps undone in a row the supervisor takes no more steps (holds).
 MAX_REVERTS_IN_A_ROW = 2
+#: Tracking: the chirp fit (T1) takes every k-th sample of x_a, about this many a period.
+SAMPLES_PER_PERIOD = 16
 #: Tracking: the uncertainty of a point of (T3) from a recursive step, as a fraction of
 #: the step |dk + j w dc|. A step is a fixed-point iteration on (T2) whose remaining
 #: error is |1 - rho| / |rho| of the step for a coupling known to rho (k^_a + j w c^_a
@@ -326,29 +328,32 @@ class Supervisor:
         An estimate whose fit leaves more than ``tracking.max_residual`` of the amplitude
         unexplained is not taken: the window holds more than one chirp (a free response
         after a pair change, or a step of the excitation inside the window). f^ is then
-        carried on at the last rate taken until a window is explained again. (A shorter
+        held, its rate taken as 0, until a window is explained again: a rate fitted
+        across a change is not one to extrapolate (seen carrying f^ 35 mHz off within
+        3 s after a step). (A shorter
         window would see a step sooner, but it cannot tell a step from the free response
         of a nearby root: both fit one chirp over a second.)
         """
-        if self._tracked_at is not None:  # carry the last estimate on to this sample
-            last_sample, last_hz = self._tracked_at
-            rate = self.frequency_rate_hz_per_s if math.isfinite(
-                self.frequency_rate_hz_per_s) else 0.0
-            self.frequency_hz = last_hz + rate * (sample - last_sample) / self.sample_rate_hz
         if xa.size < self._tracking_samples:
             return 'frequency not tracked yet: the first window is not full'
-        data = xa[-self._tracking_samples:]
-        # The first estimate starts from the window's own spectral peak.
+        # SAMPLES_PER_PERIOD samples a period are plenty for the fit; the newest sample
+        # is always one of them. The statistical error grows by sqrt(stride) only.
         guess = self.frequency_hz if self._tracked_at is not None else None
+        stride = 1
+        if guess is not None:
+            stride = max(1, int(self.sample_rate_hz / (SAMPLES_PER_PERIOD * guess)))
+        data = xa[-self._tracking_samples:][::-1][::stride][::-1]
         try:
-            estimate = estimate_chirp(data, self.sample_rate_hz, guess)
+            estimate = estimate_chirp(data, self.sample_rate_hz / stride, guess,
+                                      self.frequency_rate_hz_per_s)
         except FrequencyError as err:
             return f'frequency not tracked: {err}'
         if not 0.0 < estimate.frequency_hz < 0.5 * self.sample_rate_hz:
             return f'frequency not tracked: estimate {estimate.frequency_hz:.6g} Hz'
         limit = self.config.tracking.max_residual
         if not estimate.residual <= limit and self._tracked_at is not None:
-            return (f'frequency carried on: the chirp fit leaves {estimate.residual:.3g} of '
+            self.frequency_rate_hz_per_s = 0.0
+            return (f'frequency held: the chirp fit leaves {estimate.residual:.3g} of '
                     f'the amplitude (> {limit:g})')
         self._tracked_at = (sample, estimate.frequency_hz)
         self.frequency_hz = estimate.frequency_hz
@@ -585,13 +590,11 @@ class Supervisor:
                    if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
                    else cycle_mismatch)
         what = f'{thresholds.steady_state_measure.value} cycle mismatch'
-        if (self._tracking and assessment is not None and math.isfinite(assessment.level)
-                and rms_p > 0):
+        if self._tracking:
             # Tracking: the pair follows f^, so x_p's cycles differ by the slow change of
-            # the forced residual. What (22) needs is that the free part is small: the
-            # newest block's residual after the forced fit (first-order terms absorb a
-            # slowly changing amplitude), relative to RMS(x_p).
-            mismatch, what = assessment.level / rms_p, 'free part of x_p'
+            # the forced residual. What (22) needs is that the window's free part is small.
+            mismatch, what = free_part(xp[-self._window_samples():], self.sample_rate_hz,
+                                       self.frequency_hz), 'free part of x_p'
         else:
             mismatch = measure(xp[-(2 * math.ceil(period) + 2):], period)
         if not mismatch <= thresholds.steady_state:

@@ -57,6 +57,8 @@ FloatArray = NDArray[np.float64]
 
 #: Fewest periods of the guessed frequency a chirp window must hold.
 MIN_CYCLES = 2.0
+#: Gauss-Newton iterations before the general solver takes over.
+GAUSS_NEWTON_ITERATIONS = 8
 
 
 class ChirpEstimate(NamedTuple):
@@ -85,8 +87,29 @@ def _chirp(parameters: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArra
     return model, jacobian
 
 
+def _gauss_newton(x: FloatArray, t: FloatArray, start: FloatArray) -> FloatArray | None:
+    """Minimise |x - (T1)| by Gauss-Newton from ``start``; None if it does not settle.
+
+    From a start within a fraction of a bin (the previous estimate) it settles in two or
+    three iterations, several times cheaper than a general solver.
+    """
+    duration = float(t[-1] - t[0])
+    parameters = start.copy()
+    for _ in range(GAUSS_NEWTON_ITERATIONS):
+        model, jacobian = _chirp(parameters, t)
+        step = np.linalg.lstsq(jacobian, x - model, rcond=None)[0]
+        parameters = parameters + step
+        if not np.all(np.isfinite(parameters)):
+            return None
+        # Settled: the phase the frequency and rate steps move is far below a microradian.
+        if abs(step[3]) * duration + abs(step[4]) * duration * duration < 1e-9:
+            return parameters
+    return None
+
+
 def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
-                   guess_hz: float | None = None) -> ChirpEstimate:
+                   guess_hz: float | None = None,
+                   guess_rate_hz_per_s: float = 0.0) -> ChirpEstimate:
     """Fit a linear chirp (T1) to a window; return f at its last sample and its rate.
 
     Parameters
@@ -99,6 +122,9 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
         A starting frequency within about one FFT bin (f_s / n) of the truth, e.g. the
         previous estimate; by default the window's own spectral peak
         (:func:`dr_adaptation.frequency.detect_frequency`).
+    guess_rate_hz_per_s : float
+        A starting rate [Hz/s] (the previous estimate); ``guess_hz`` is then read as the
+        frequency at the window's last sample.
 
     Returns
     -------
@@ -122,25 +148,34 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
                f'need at least {MIN_CYCLES:g}')
         raise FrequencyError(msg)
     t: FloatArray = (np.arange(n, dtype=np.float64) - 0.5 * (n - 1)) / sample_rate_hz
-    theta = 2.0 * math.pi * guess_hz * t
+    rate_guess = float(guess_rate_hz_per_s) if math.isfinite(guess_rate_hz_per_s) else 0.0
+    centre_guess = guess_hz - rate_guess * float(t[-1])  # the fit's f is at the centre
+    theta = 2.0 * math.pi * (centre_guess * t + 0.5 * rate_guess * t * t)
     basis = np.column_stack([np.ones(n), np.cos(theta), np.sin(theta)])
     linear, *_ = np.linalg.lstsq(basis, x, rcond=None)
-    start = np.array([*linear, guess_hz, 0.0])
-    spread = max(float(np.max(np.abs(x - x.mean()))), 1e-300)
-    duration = n / sample_rate_hz
-    scale = np.array([spread, spread, spread, 1.0 / duration, 1.0 / duration**2])
-    fit = scipy.optimize.least_squares(
-        lambda p: _chirp(p, t)[0] - x, start, jac=lambda p: _chirp(p, t)[1], method='lm',
-        x_scale=scale, xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    frequency, rate = float(fit.x[3]), float(fit.x[4])
-    amplitude = math.hypot(float(fit.x[1]), float(fit.x[2]))
-    if not (fit.success and np.all(np.isfinite(fit.x)) and amplitude > 0
-            and abs(frequency - guess_hz) <= 2.0 * sample_rate_hz / n):
+    start = np.array([*linear, centre_guess, rate_guess])
+    solution = _gauss_newton(x, t, start)
+    status = 'Gauss-Newton'
+    if solution is None:  # a poor start: the general solver
+        spread = max(float(np.max(np.abs(x - x.mean()))), 1e-300)
+        duration = n / sample_rate_hz
+        scale = np.array([spread, spread, spread, 1.0 / duration, 1.0 / duration**2])
+        fit = scipy.optimize.least_squares(
+            lambda p: _chirp(p, t)[0] - x, start, jac=lambda p: _chirp(p, t)[1], method='lm',
+            x_scale=scale, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        solution = fit.x if fit.success else None
+        status = f'status {fit.status}'
+    frequency = float(solution[3]) if solution is not None else math.nan
+    rate = float(solution[4]) if solution is not None else math.nan
+    amplitude = (math.hypot(float(solution[1]), float(solution[2]))
+                 if solution is not None else math.nan)
+    if not (solution is not None and np.all(np.isfinite(solution)) and amplitude > 0
+            and abs(frequency - centre_guess) <= 2.0 * sample_rate_hz / n):
         msg = (f'chirp fit did not converge near {guess_hz:.6g} Hz '
-               f'(got {frequency:.6g} Hz, status {fit.status})')
+               f'(got {frequency:.6g} Hz, {status})')
         raise FrequencyError(msg)
-    residual_variance = 2.0 * float(fit.cost) / max(n - 5, 1)  # s^2 = RSS / (n - 5)
-    _, jacobian = _chirp(fit.x, t)
+    fitted, jacobian = _chirp(solution, t)
+    residual_variance = float(np.sum((x - fitted) ** 2)) / max(n - 5, 1)  # RSS / (n - 5)
     _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
     if not singular[-1] > singular[0] * 1e-14:
         msg = f'chirp fit near {guess_hz:.6g} Hz is singular (no signal at that frequency?)'
@@ -153,7 +188,7 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
     tau = t / max(abs(end_time := float(t[-1])), 1e-300)
     drift = np.column_stack([tau * np.cos(theta), tau * np.sin(theta),
                              tau * tau * np.cos(theta), tau * tau * np.sin(theta)])
-    left = x - _chirp(fit.x, t)[0]
+    left = x - fitted
     left = left - drift @ np.linalg.lstsq(drift, left, rcond=None)[0]
     end = end_time
     var_end = covariance[3, 3] + end * end * covariance[4, 4] + 2.0 * end * covariance[3, 4]
