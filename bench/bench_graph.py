@@ -30,9 +30,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def _peer() -> None:
     """Process B: answer every sample with a command for the same sample."""
     import rclpy
-    from dr_controller.node_runtime import make_executor
-    from dr_controller.topics import SAMPLE_QOS
-    from dr_controller.wire import decode_displacement, encode_actuation
+    from dr_common.ros.node_runtime import make_executor
+    from dr_common.ros.topics import SAMPLE_QOS
+    from dr_common.wire import decode_displacement, encode_actuation
     from rclpy.executors import ExternalShutdownException
 
     from dr_interfaces.msg import ActuationCommand, DisplacementSample
@@ -62,9 +62,9 @@ def _peer() -> None:
 def raw_round_trips(count: int) -> tuple[float, float]:
     """Round trips per second and the p99 round trip [s], A in this process."""
     import rclpy
-    from dr_controller.node_runtime import make_executor
-    from dr_controller.topics import SAMPLE_QOS
-    from dr_controller.wire import decode_actuation, encode_displacement
+    from dr_common.ros.node_runtime import make_executor
+    from dr_common.ros.topics import SAMPLE_QOS
+    from dr_common.wire import decode_actuation, encode_displacement
     from rclpy.task import Future
 
     from dr_interfaces.msg import ActuationCommand, DisplacementSample

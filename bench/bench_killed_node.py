@@ -37,8 +37,8 @@ def one_run(profiles: Path, work: Path, duration: float) -> tuple[float, list[fl
     import rclpy
     from dr_adaptation.experiment import experiment_document, free_domain, write_parameter_file
     from dr_adaptation.scenario import apply_overrides, load_scenario
-    from dr_controller.topics import DISPLACEMENTS, OBSERVER_QOS
-    from dr_controller.wire import decode_displacement
+    from dr_common.ros.topics import DISPLACEMENTS, OBSERVER_QOS
+    from dr_common.wire import decode_displacement
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
@@ -107,7 +107,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=40.0, help='[s] of data a run')
     args = parser.parse_args()
-    from dr_controller.node_runtime import DDS_PROFILES
+    from dr_common.ros.node_runtime import DDS_PROFILES
 
     work = Path(tempfile.mkdtemp(prefix='dr-killed-'))
     defaults = work / 'fastdds_defaults.xml'

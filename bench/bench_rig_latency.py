@@ -110,8 +110,8 @@ def _timer(duration: float, summary: str, spin: float = 200e-6) -> None:
 
 def _ros_node(kind: str, executor: str, ros_args: list[str]) -> int:
     """Run the bridge (as its ``main`` does) or the controller on ``executor``."""
+    from dr_common.ros.node_runtime import run
     from dr_controller.controller_node import ControllerNode
-    from dr_controller.node_runtime import run
     from dr_plant_sim.hardware_bridge_node import HardwareBridge
 
     factory = HardwareBridge if kind == 'bridge' else ControllerNode

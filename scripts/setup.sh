@@ -10,7 +10,8 @@
 #   6. installs dr_controller, dr_plant_sim and dr_adaptation editable (imports
 #      resolve to src/, so edits need no re-run) with their console scripts in
 #      .venv/bin, and their share/ files (package.xml, ament index marker,
-#      config/*.yaml) into the venv.
+#      config/*.yaml) into the venv; puts dr_common (src/dr_interfaces/python, which
+#      a colcon build installs with dr_interfaces) on the venv's path, editable too.
 #
 # Idempotent: steps 4-6 are skipped when a stamp file in the venv matches the hash
 # of their inputs, so a second run with nothing changed does no pip and no cmake.
@@ -195,7 +196,8 @@ fi
 
 # --- 5. dr_interfaces ---------------------------------------------------------------------
 step "dr_interfaces: cmake build in ${BUILD_DIR#"$ROOT"/}, installed into the venv"
-mapfile -t IFACE_FILES < <(find "$ROOT/src/dr_interfaces" -type f | LC_ALL=C sort)
+# python/ (dr_common) is not built here: step 6 puts it on the path as it is.
+mapfile -t IFACE_FILES < <(find "$ROOT/src/dr_interfaces" -path "$ROOT/src/dr_interfaces/python" -prune -o -type f -print | LC_ALL=C sort)
 IFACE_HASH="$(hash_files "${IFACE_FILES[@]}")-$REQ_HASH-$VENV"
 if stamp_matches dr_interfaces "$IFACE_HASH" && [ -f "$SITE_PACKAGES/dr_interfaces/__init__.py" ]; then
     done_step "unchanged, skipped"
@@ -212,7 +214,8 @@ else
             -DCMAKE_INSTALL_PREFIX="$VENV" \
             -DPython3_EXECUTABLE="$VENV_PY" \
             -DCMAKE_BUILD_TYPE=Release \
-            -DBUILD_TESTING=OFF &&
+            -DBUILD_TESTING=OFF \
+            -DDR_COMMON_INSTALL=OFF &&
             cmake --build "$BUILD_DIR" --parallel "$(nproc 2>/dev/null || echo 2)" &&
             cmake --install "$BUILD_DIR"
     ) >"$LOG_DIR/dr_interfaces.log" 2>&1 || {
@@ -252,6 +255,12 @@ else
     done
     write_stamp python_packages "$PKG_HASH"
     done_step "installed; console scripts in ${VENV#"$ROOT"/}/bin"
+fi
+# dr_common, editable: the venv's path names its source directory (not stamped: cheap).
+DR_COMMON_PTH="$SITE_PACKAGES/dr_common.pth"
+if [ "$(cat "$DR_COMMON_PTH" 2>/dev/null || true)" != "$ROOT/src/dr_interfaces/python" ]; then
+    printf '%s\n' "$ROOT/src/dr_interfaces/python" >"$DR_COMMON_PTH"
+    echo "[setup $STEP/$NSTEPS]   dr_common: $DR_COMMON_PTH -> src/dr_interfaces/python"
 fi
 
 echo "[setup] done in $((SECONDS - T_START)) s: $VENV"

@@ -41,7 +41,7 @@ def isolated_ros_environment() -> Iterator[dict[str, str]]:
 def _use_the_project_dds_profile() -> None:
     """Use the nodes' Fast DDS profile in this session too (its in-process graphs)."""
     try:
-        from dr_controller.node_runtime import use_project_dds_profile
+        from dr_common.ros.node_runtime import use_project_dds_profile
     except ImportError:  # no rclpy: the ROS-free tests
         return
     use_project_dds_profile()

@@ -8,7 +8,7 @@ import sys
 CORE = [
     'dr_plant_sim.config', 'dr_plant_sim.plant', 'dr_plant_sim.discretize',
     'dr_plant_sim.sampled', 'dr_plant_sim.batch',
-    'dr_controller.config', 'dr_controller.parameters', 'dr_controller.delay_law',
+    'dr_controller.config', 'dr_common.parameters', 'dr_controller.delay_law',
     'dr_adaptation.config', 'dr_adaptation.tuning', 'dr_adaptation.spectrum',
     'dr_adaptation.frequency', 'dr_adaptation.correction', 'dr_adaptation.supervisor',
     'dr_adaptation.scenario', 'dr_adaptation.runner', 'dr_adaptation.summary',
@@ -49,7 +49,7 @@ def test_the_parameter_reference_is_generated_and_current():
     from pathlib import Path
 
     from dr_adaptation.parameter_reference import SECTIONS, parameter_reference
-    from dr_controller.parameters import leaf_descriptions
+    from dr_common.parameters import leaf_descriptions
 
     path = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
     assert path.read_text(encoding='utf-8') == parameter_reference(), (

@@ -2,6 +2,7 @@ cmake_minimum_required(VERSION 3.22)
 project(dr_interfaces)
 
 find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
@@ -63,6 +64,16 @@ if(_dr_targets_to_fix)
   list(LENGTH _dr_targets_to_fix _dr_count)
   message(STATUS "dr_interfaces: pointed ${_dr_count} imported targets of the PyPI "
     "wheels at ${Python3_INCLUDE_DIRS} and ${Python3_NumPy_INCLUDE_DIRS}")
+endif()
+
+# dr_common: the ROS-free definitions every node and tool shares (topic table, wire
+# format, message constants, stamps, parameter files) and their rclpy adapters
+# (dr_common.ros). Its own name: rosidl owns the Python package dr_interfaces.
+# scripts/setup.sh turns this off and puts python/ on the venv's path instead, so that
+# an edit needs no rebuild (like the editable installs of the other packages).
+option(DR_COMMON_INSTALL "install the dr_common Python package" ON)
+if(DR_COMMON_INSTALL)
+  ament_python_install_package(dr_common PACKAGE_DIR python/dr_common)
 endif()
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -23,7 +23,7 @@ from dr_adaptation.messages import decision_to_status, start_status
 from dr_adaptation.runner import run_scenario
 from dr_adaptation.scenario import load_scenario
 from dr_adaptation.supervisor import State, Supervisor
-from dr_controller.topics import (
+from dr_common.ros.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
     CLOCK,
@@ -31,8 +31,8 @@ from dr_controller.topics import (
     DISPLACEMENTS,
     SAMPLE_QOS,
     STATUS_QOS,
-    stamp_of_sample,
 )
+from dr_common.stamps import stamp_of_sample
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock

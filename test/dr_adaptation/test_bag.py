@@ -20,6 +20,7 @@ import yaml
 from dr_adaptation.bag import BagError, BagWriter, read_run, write_run_record
 from dr_adaptation.replay import differing_fields
 from dr_adaptation.runner import run_scenario
+from dr_common import topics
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -63,8 +64,8 @@ def test_the_core_imports_no_rclpy() -> None:
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
-@pytest.mark.parametrize('msgtype', [*bag.DR_TYPES, bag.CLOCK_TYPE, bag.PARAMETER_EVENT_TYPE,
-                                     bag.DIAGNOSTICS_TYPE])
+@pytest.mark.parametrize('msgtype', [*topics.DR_TYPES, topics.CLOCK_TYPE,
+                                     topics.PARAMETER_EVENT_TYPE, topics.DIAGNOSTICS_TYPE])
 def test_type_hash_is_the_one_rosidl_generated(msgtype: str) -> None:
     # rosidl writes each type's RIHS01 hash into share/<pkg>/msg/<Type>.json; rclpy
     # reports that one on the graph (checked live in test_recorder.py).

@@ -42,14 +42,14 @@ from dr_adaptation.scenario import (  # noqa: E402
     load_scenario,
     scenario_from_document,
 )
-from dr_controller.topics import (  # noqa: E402
+from dr_common.ros.topics import (  # noqa: E402
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
     SAMPLE_QOS,
     STATUS_QOS,
 )
-from dr_controller.wire import (  # noqa: E402
+from dr_common.wire import (  # noqa: E402
     ActuationFields,
     DisplacementFields,
     decode_actuation,

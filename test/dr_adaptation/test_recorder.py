@@ -196,41 +196,51 @@ def test_a_recorder_told_the_run_length_closes_when_it_has_the_whole_run(
 
 
 def test_type_hashes_and_qos_are_what_rclpy_reports() -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from dr_common import topics
+    from dr_common.ros.topics import profile
     from rcl_interfaces.msg import ParameterEvent
     from rclpy.node import Node
+    from rclpy.qos import qos_profile_parameter_events
     from rosgraph_msgs.msg import Clock
 
-    from dr_controller import topics
     from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 
-    types = {bag.DISPLACEMENT_TYPE: (DisplacementSample, 'displacements', topics.SAMPLE_QOS),
-             bag.ACTUATION_TYPE: (ActuationCommand, 'actuation', topics.SAMPLE_QOS),
-             bag.STATUS_TYPE: (AdaptationStatus, 'adaptation_status', topics.STATUS_QOS),
-             bag.CLOCK_TYPE: (Clock, '/clock', topics.CLOCK_QOS),
-             bag.PARAMETER_EVENT_TYPE: (ParameterEvent, '/hash_probe_events', 10)}
+    classes = {topics.DISPLACEMENT_TYPE: DisplacementSample,
+               topics.ACTUATION_TYPE: ActuationCommand, topics.STATUS_TYPE: AdaptationStatus,
+               topics.CLOCK_TYPE: Clock, topics.PARAMETER_EVENT_TYPE: ParameterEvent,
+               topics.DIAGNOSTICS_TYPE: DiagnosticArray}
+    # The table's parameter-event QoS is the one rclpy publishes /parameter_events with.
+    assert profile(topics.PARAMETER_EVENTS_QOS) == qos_profile_parameter_events
     context = Context()
     rclpy.init(context=context)
     node = None
     try:
         node = Node('hash_probe', context=context)
-        for msgtype, (message, topic, qos) in types.items():
-            node.create_publisher(message, topic, qos)
-            (info,) = node.get_publishers_info_by_topic(topic)
-            assert info.topic_type == msgtype
-            assert str(info.topic_type_hash) == bag.type_hash(msgtype)
+        for graph, topic in topics.TOPICS.items():
+            # Probe names of our own: the node's real /parameter_events is there already.
+            name = f'/hash_probe_{graph.strip("/")}'
+            node.create_publisher(classes[topic.msgtype], name, profile(topic.qos))
+            (info,) = node.get_publishers_info_by_topic(name)
+            assert info.topic_type == topic.msgtype
+            assert str(info.topic_type_hash) == bag.type_hash(topic.msgtype)
+            # The offered QoS rmw reports is the one the bag stores for the topic (the
+            # graph carries no history and depth: those are the publisher's profile's).
+            offered, stored = info.qos_profile, bag.TOPICS[graph].qos
+            published = profile(topic.qos)
+            assert published.history.name == stored.history.name, graph
+            assert published.depth == stored.depth, graph
+            assert offered.reliability.name == stored.reliability.name, graph
+            assert offered.durability.name == stored.durability.name, graph
+            assert offered.liveliness.name == stored.liveliness.name, graph
+            for duration in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+                kept = getattr(stored, duration)
+                assert getattr(offered, duration).nanoseconds == (
+                    kept.sec * 1_000_000_000 + kept.nsec), (graph, duration)
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
-    # The bag's offered QoS are topics.py's profiles.
-    for graph, profile in (('displacements', topics.SAMPLE_QOS),
-                           ('adaptation_status', topics.STATUS_QOS), ('/clock', topics.CLOCK_QOS)):
-        qos = bag.TOPICS[graph].qos
-        assert qos.history.name == profile.history.name
-        assert qos.reliability.name == profile.reliability.name
-        assert qos.durability.name == profile.durability.name
-        if profile.history.name == 'KEEP_LAST':
-            assert qos.depth == profile.depth
 
 
 # ----------------------------------------------------------------------------- signals

@@ -4,7 +4,7 @@ The offline tools and the nodes accept and refuse the same files.
 
 Each file goes through both paths: :func:`dr_adaptation.scenario.load_scenario` (what
 ``dr-simulate``, ``dr-experiment`` and the other tools call) and each node's start-up
-as its executable does it (:func:`dr_controller.node_runtime.build_nodes` with
+as its executable does it (:func:`dr_common.ros.node_runtime.build_nodes` with
 ``--ros-args --params-file``: rcl's YAML parser, then the node's model). A refusal must
 name the field on both.
 """
@@ -21,8 +21,8 @@ rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.scenario import ScenarioError, load_scenario  # noqa: E402
 from dr_adaptation.supervisor_node import SupervisorNode  # noqa: E402
+from dr_common.ros.node_runtime import NodeSetupError, build_nodes  # noqa: E402
 from dr_controller.controller_node import ControllerNode  # noqa: E402
-from dr_controller.node_runtime import NodeSetupError, build_nodes  # noqa: E402
 from dr_plant_sim.plant_sim_node import PlantSimNode  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -28,14 +28,14 @@ from dr_adaptation.runner import RunRecord, run_scenario  # noqa: E402
 from dr_adaptation.scenario import Scenario, apply_overrides, load_scenario  # noqa: E402
 from dr_adaptation.supervisor import Decision, EventKind, State  # noqa: E402
 from dr_adaptation.supervisor_node import SupervisorNode  # noqa: E402
-from dr_controller.controller_node import ControllerNode  # noqa: E402
-from dr_controller.topics import (  # noqa: E402
+from dr_common.ros.topics import (  # noqa: E402
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
     SAMPLE_QOS,
     STATUS_QOS,
 )
+from dr_controller.controller_node import ControllerNode  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402

@@ -10,7 +10,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.supervisor_node import SupervisorNode  # noqa: E402
-from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS  # noqa: E402
+from dr_common.ros.topics import ADAPTATION_STATUS, DISPLACEMENTS, SAMPLE_QOS, STATUS_QOS  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample  # noqa: E402

@@ -24,15 +24,15 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from dr_controller.controller_node import ControllerNode  # noqa: E402
-from dr_controller.delay_law import DelayBufferError  # noqa: E402
-from dr_controller.topics import (  # noqa: E402
+from dr_common.ros.topics import (  # noqa: E402
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
     SAMPLE_QOS,
     STATUS_QOS,
 )
+from dr_controller.controller_node import ControllerNode  # noqa: E402
+from dr_controller.delay_law import DelayBufferError  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParametersAtomically  # noqa: E402

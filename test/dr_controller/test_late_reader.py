@@ -10,7 +10,7 @@ Here a writer in one participant publishes a burst the moment a reader in anothe
 participant sees it, and each trial notes whether the writer had matched the reader
 at that moment (its own ``get_subscription_count()``). With volatile profiles the
 bursts of the trials where it had not are lost; with the graph's profiles (writers
-transient local, observers' readers :data:`~dr_controller.topics.OBSERVER_QOS`) every
+transient local, observers' readers :data:`~dr_common.ros.topics.OBSERVER_QOS`) every
 message arrives in every trial, the "reader first" ones included.
 """
 
@@ -24,7 +24,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from dr_controller.topics import LOOP_QOS, OBSERVER_QOS, SAMPLE_QOS  # noqa: E402
+from dr_common.ros.topics import LOOP_QOS, OBSERVER_QOS, SAMPLE_QOS  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
@@ -119,7 +119,7 @@ def test_a_reader_far_behind_its_writer_still_gets_every_sample() -> None:
 
     Fast DDS keeps at most 5,000 untaken samples per reader by default; a reader that
     fell further behind stalled for good (the recorder in bench_soak.py, at sample 42,100
-    of 50,000). The project's profile (dr_controller/fastdds_profiles.xml, which the test
+    of 50,000). The project's profile (dr_common/ros/fastdds_profiles.xml, which the test
     session uses as the nodes do) gives readers room for the topics' whole history.
     """
     import os

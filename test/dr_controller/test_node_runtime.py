@@ -3,7 +3,7 @@
 A node that dies without leaving (SIGKILL) stays in the graph, matched by every writer,
 until its DDS participant lease runs out: 20 s by Fast DDS's default, during which the
 lockstep loop ran at 800-1,800 samples/s instead of ~6,000 (issue 11, item 3). The
-node executables announce a 3 s lease (dr_controller/fastdds_profiles.xml), so the
+node executables announce a 3 s lease (dr_common/ros/fastdds_profiles.xml), so the
 others drop a killed node within that lease.
 """
 
@@ -21,7 +21,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.experiment import free_domain  # noqa: E402
-from dr_controller.node_runtime import DDS_PROFILES, use_project_dds_profile  # noqa: E402
+from dr_common.ros.node_runtime import DDS_PROFILES, use_project_dds_profile  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -8,7 +8,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from dr_controller.wire import (  # noqa: E402
+from dr_common.wire import (  # noqa: E402
     WireError,
     decode_actuation,
     decode_displacement,

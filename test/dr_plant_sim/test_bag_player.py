@@ -27,7 +27,7 @@ from dr_adaptation.messages import decision_to_status, start_status, status_to_d
 from dr_adaptation.replay import differing_fields  # noqa: E402
 from dr_adaptation.runner import run_scenario  # noqa: E402
 from dr_adaptation.supervisor import State, Supervisor  # noqa: E402
-from dr_controller.topics import (  # noqa: E402
+from dr_common.ros.topics import (  # noqa: E402
     ADAPTATION_STATUS,
     CLOCK,
     CLOCK_QOS,

@@ -25,8 +25,8 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from dr_controller.parameters import ParameterError  # noqa: E402
-from dr_controller.topics import ACTUATION, DISPLACEMENTS, SAMPLE_QOS  # noqa: E402
+from dr_common.parameters import ParameterError  # noqa: E402
+from dr_common.ros.topics import ACTUATION, DISPLACEMENTS, SAMPLE_QOS  # noqa: E402
 from dr_plant_sim.hardware_bridge_node import HardwareBridge  # noqa: E402
 from dr_plant_sim.protocol import SampleFlag, SamplePacket, encode_sample  # noqa: E402
 from rclpy.context import Context  # noqa: E402

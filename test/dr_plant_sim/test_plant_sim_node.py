@@ -14,9 +14,9 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.experiment import free_domain  # noqa: E402
+from dr_common.ros.node_runtime import exit_request  # noqa: E402
+from dr_common.ros.topics import DISPLACEMENTS, LOOP_QOS  # noqa: E402
 from dr_controller.controller_node import ControllerNode  # noqa: E402
-from dr_controller.node_runtime import exit_request  # noqa: E402
-from dr_controller.topics import DISPLACEMENTS, LOOP_QOS  # noqa: E402
 from dr_plant_sim.plant_sim_node import EXIT_START_TIMEOUT, PlantSimNode  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -14,7 +14,7 @@ Writing
 
     Each file stores the message definitions and the RIHS01 type hashes (the ones rclpy
     reports for our types, see the tests) and the offered QoS profiles of
-    :mod:`dr_controller.topics`, so that ``ros2 bag info`` / ``ros2 bag play`` on a Jazzy
+    :mod:`dr_common.topics`, so that ``ros2 bag info`` / ``ros2 bag play`` on a Jazzy
     install and rosbags' ``AnyReader`` read the bag without the ``dr_interfaces`` package.
 
     Bag time of a message (the timestamp the recorder stores it under, and
@@ -48,6 +48,18 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 import yaml
+from dr_common import topics
+from dr_common.topics import (
+    ACTUATION_TYPE,
+    CLOCK_TYPE,
+    DISPLACEMENT_TYPE,
+    DR_TYPES,
+    STATUS_TYPE,
+    Durability,
+    History,
+    QosSpec,
+    Reliability,
+)
 from numpy.typing import NDArray
 from rosbags.interfaces import (
     Connection,
@@ -75,13 +87,6 @@ STORE = Stores.ROS2_JAZZY
 ROS_DISTRO = 'jazzy'
 BAG_VERSION: Literal[9] = 9
 
-DISPLACEMENT_TYPE = 'dr_interfaces/msg/DisplacementSample'
-ACTUATION_TYPE = 'dr_interfaces/msg/ActuationCommand'
-STATUS_TYPE = 'dr_interfaces/msg/AdaptationStatus'
-CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
-PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
-DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
-DR_TYPES = (DISPLACEMENT_TYPE, ACTUATION_TYPE, STATUS_TYPE)
 
 #: File beside the bag's storage files: the scenario (ROS parameter file) of the run.
 SCENARIO_FILE = 'scenario.yaml'
@@ -101,25 +106,26 @@ class BagError(ValueError):
 INFINITE = QosTime(9223372036, 854775807)
 
 
-def _qos(history: QosHistory, depth: int, reliability: QosReliability,
-         durability: QosDurability) -> Qos:
-    return Qos(history, depth, reliability, durability, INFINITE, INFINITE,
-               QosLiveliness.AUTOMATIC, INFINITE, False)
+_HISTORY = {History.KEEP_LAST: QosHistory.KEEP_LAST, History.KEEP_ALL: QosHistory.KEEP_ALL}
+_RELIABILITY = {Reliability.RELIABLE: QosReliability.RELIABLE,
+                Reliability.BEST_EFFORT: QosReliability.BEST_EFFORT}
+_DURABILITY = {Durability.VOLATILE: QosDurability.VOLATILE,
+               Durability.TRANSIENT_LOCAL: QosDurability.TRANSIENT_LOCAL}
 
 
-#: The offered QoS of each topic as ``dr_controller.topics`` defines it (the publishers'
-#: profiles; liveliness and durations as rmw reports them for those profiles).
-SAMPLE_QOS = _qos(QosHistory.KEEP_LAST, 100_000, QosReliability.RELIABLE,
-                  QosDurability.TRANSIENT_LOCAL)  # topics.SAMPLE_QOS (a test keeps them equal)
-STATUS_QOS = _qos(QosHistory.KEEP_LAST, 100, QosReliability.RELIABLE,
-                  QosDurability.TRANSIENT_LOCAL)
-CLOCK_QOS = _qos(QosHistory.KEEP_LAST, 1, QosReliability.BEST_EFFORT, QosDurability.VOLATILE)
-#: rclpy's ``qos_profile_parameter_events``.
-PARAMETER_EVENTS_QOS = _qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE,
-                            QosDurability.VOLATILE)
-#: ``hardware_bridge``'s diagnostics publisher (depth 10, rclpy's defaults otherwise).
-DIAGNOSTICS_QOS = _qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE,
-                       QosDurability.VOLATILE)
+def bag_qos(spec: QosSpec) -> Qos:
+    """Return the rosbags record of a QoS spec of :mod:`dr_common.topics`.
+
+    As rmw reports the offered profile: liveliness automatic, every duration infinite.
+    """
+    return Qos(_HISTORY[spec.history], spec.depth, _RELIABILITY[spec.reliability],
+               _DURABILITY[spec.durability], INFINITE, INFINITE, QosLiveliness.AUTOMATIC,
+               INFINITE, False)
+
+
+#: The offered QoS of the per-sample topics and of the supervisor's decisions.
+SAMPLE_QOS = bag_qos(topics.SAMPLE_QOS)
+STATUS_QOS = bag_qos(topics.STATUS_QOS)
 
 
 class TopicSpec(NamedTuple):
@@ -131,18 +137,12 @@ class TopicSpec(NamedTuple):
     stamped: bool  #: the message starts with a time (header stamp or Clock.clock)
 
 
-#: Every topic of an experiment bag, by its name in the node graph (topics.py).
+#: Every topic of an experiment bag, by its name in the node graph
+#: (:data:`dr_common.topics.TOPICS`); in the bag, names are absolute.
 TOPICS: dict[str, TopicSpec] = {
-    'displacements': TopicSpec('/displacements', DISPLACEMENT_TYPE, SAMPLE_QOS, True),
-    'actuation': TopicSpec('/actuation', ACTUATION_TYPE, SAMPLE_QOS, True),
-    'adaptation_status': TopicSpec('/adaptation_status', STATUS_TYPE, STATUS_QOS, True),
-    '/clock': TopicSpec('/clock', CLOCK_TYPE, CLOCK_QOS, True),
-    '/parameter_events': TopicSpec('/parameter_events', PARAMETER_EVENT_TYPE,
-                                   PARAMETER_EVENTS_QOS, False),
-    # On a rig: the bridge's counters once a second (lost, late, the target's missed
-    # commands and watchdog, latency); filed at the newest sample time, like parameters.
-    'diagnostics': TopicSpec('/diagnostics', DIAGNOSTICS_TYPE, DIAGNOSTICS_QOS, False),
-}
+    graph: TopicSpec('/' + topic.name.lstrip('/'), topic.msgtype, bag_qos(topic.qos),
+                     topic.stamped)
+    for graph, topic in topics.TOPICS.items()}
 
 
 # --------------------------------------------------------------------------- types
@@ -645,7 +645,7 @@ def write_run_record(path: str | Path, record: RunRecord, scenario: Scenario, *,
     ``plant_sim.lockstep.clock_every`` samples. ``saturated`` and ``enabled`` of the
     commands are reconstructed (|u| at the force limit; the decisions' ``enabled``).
     """
-    from dr_controller.topics import stamp_of_sample
+    from dr_common.stamps import stamp_of_sample
 
     from .supervisor import Supervisor
 

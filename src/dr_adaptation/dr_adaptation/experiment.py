@@ -275,7 +275,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         scenario's duration).
     """
     import rclpy
-    from dr_controller.node_runtime import use_project_dds_profile
+    from dr_common.ros.node_runtime import use_project_dds_profile
 
     from .monitor import ExperimentMonitor
 
@@ -430,7 +430,7 @@ def _spin(context: Any, nodes: list[Any], monitor: Any,
     False) the run is complete when the plant side has finished and the topics are
     quiet, whatever UDP lost on the way (the monitor counts it).
     """
-    from dr_controller.node_runtime import (
+    from dr_common.ros.node_runtime import (
         exit_request,
         make_executor,
         request_exit,

@@ -10,13 +10,14 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from dr_controller.topics import stamp_of_sample
+from dr_common.messages import EVENT_CORRECTION, EVENT_DR_ON, EVENT_MONITOR, EVENT_START
+from dr_common.stamps import stamp_of_sample
 
 from .supervisor import Decision, EventKind, State
 
 #: EventKind <-> AdaptationStatus.EVENT_* (EVENT_START has no Decision).
-EVENT_CODES = {EventKind.MONITOR: 0, EventKind.DR_ON: 1, EventKind.CORRECTION: 2}
-EVENT_START = 3
+EVENT_CODES = {EventKind.MONITOR: EVENT_MONITOR, EventKind.DR_ON: EVENT_DR_ON,
+               EventKind.CORRECTION: EVENT_CORRECTION}
 EVENT_KINDS = {code: kind for kind, code in EVENT_CODES.items()}
 
 

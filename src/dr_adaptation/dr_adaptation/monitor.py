@@ -14,14 +14,14 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from dr_controller.topics import (
+from dr_common.ros.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
     OBSERVER_QOS,
     STATUS_QOS,
 )
-from dr_controller.wire import decode_actuation, decode_displacement
+from dr_common.wire import decode_actuation, decode_displacement
 from rclpy.node import Node
 
 from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
@@ -36,7 +36,7 @@ from .supervisor import Decision
 class ExperimentMonitor(Node):
     """Listens to every topic of the graph and records it (see the module docstring)."""
 
-    #: (exit code, message), set by :func:`dr_controller.node_runtime.request_exit`
+    #: (exit code, message), set by :func:`dr_common.ros.node_runtime.request_exit`
     #: (there is no such attribute before: the run has not ended).
     exit_request: tuple[int, str]
 
@@ -63,7 +63,7 @@ class ExperimentMonitor(Node):
         self._window = summary_window(self.rate, frequency)
         # Observer QoS (transient local): whatever the writers already sent before they
         # matched this node arrives too, so it cannot miss the first commands or statuses
-        # (the reader-first race: dr_controller.topics).
+        # (the reader-first race: dr_common.ros.topics).
         self.create_subscription(ActuationCommand, ACTUATION, self._on_command, OBSERVER_QOS,
                                  raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,

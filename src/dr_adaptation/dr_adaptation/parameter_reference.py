@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import json
 
+from dr_common.parameters import leaf_descriptions, leaves, range_text
 from dr_controller.config import ControllerConfig
-from dr_controller.parameters import leaf_descriptions, leaves, range_text
 from dr_plant_sim.config import PlantSimConfig
 from dr_plant_sim.rig_link import HardwareBridgeConfig
 from pydantic import BaseModel

@@ -3,7 +3,7 @@
 Subscribes, as serialized messages (``raw=True``: no deserialization), to
 ``displacements``, ``actuation``, ``adaptation_status``, ``/clock`` and
 ``/parameter_events`` (all nodes' parameter events, unfiltered: the controller's pair
-changes are among them), with the QoS of :mod:`dr_controller.topics`, and writes them
+changes are among them), with the QoS of :mod:`dr_common.ros.topics`, and writes them
 with :class:`dr_adaptation.bag.BagWriter`.
 
 Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock`` for
@@ -43,14 +43,14 @@ from typing import Annotated, Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from dr_controller.node_runtime import (
+from dr_common.ros.node_runtime import (
     make_executor,
     request_exit,
     spin_until_finished,
     wall_timer,
 )
-from dr_controller.ros_parameters import declare_model, model_defaults
-from dr_controller.topics import (
+from dr_common.ros.parameters import declare_model, model_defaults
+from dr_common.ros.topics import (
     ACTUATION,
     ADAPTATION_STATUS,
     CLOCK,
@@ -59,7 +59,7 @@ from dr_controller.topics import (
     OBSERVER_QOS,
     STATUS_QOS,
 )
-from dr_controller.wire import decode_actuation, decode_displacement
+from dr_common.wire import decode_actuation, decode_displacement
 from dr_plant_sim.config import Frozen
 from pydantic import Field
 from rcl_interfaces.msg import ParameterEvent
@@ -182,7 +182,7 @@ class RecorderNode(Node):
         self._closed = False
         # Observer QoS (transient local): what a writer sent before it matched this
         # reader still arrives, so every topic is subscribed at once (the reader-first
-        # race, dr_controller.topics).
+        # race, dr_common.ros.topics).
         self._recorded: dict[str, Any] = {}
         for graph in SUBSCRIPTIONS:
             self._subscribe(graph)

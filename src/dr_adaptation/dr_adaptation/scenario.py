@@ -15,14 +15,14 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from dr_controller.config import ControllerConfig
-from dr_controller.parameters import (
+from dr_common.parameters import (
     ParameterError,
     read_parameter_file,
     section_parameters,
     validate,
 )
-from dr_controller.parameters import apply_overrides as parameter_overrides
+from dr_common.parameters import apply_overrides as parameter_overrides
+from dr_controller.config import ControllerConfig
 from dr_plant_sim.config import PlantSimConfig
 
 from .config import SupervisorConfig

@@ -35,10 +35,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from dr_controller.node_runtime import run, wall_timer
-from dr_controller.ros_parameters import declare_model, model_defaults
-from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
-from dr_controller.wire import decode_displacement
+from dr_common.ros.node_runtime import run, wall_timer
+from dr_common.ros.parameters import declare_model, model_defaults
+from dr_common.ros.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
+from dr_common.wire import decode_displacement
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
@@ -335,8 +335,8 @@ def check_scenario_files(args: Sequence[str]) -> str:
     buffer that holds every tuned delay), so a node graph started by hand refuses what
     ``dr-simulate`` refuses. A file for this node alone is left to the node's own model.
     """
-    from dr_controller.node_runtime import parameter_files
-    from dr_controller.parameters import ParameterError, read_parameter_file
+    from dr_common.parameters import ParameterError, read_parameter_file
+    from dr_common.ros.node_runtime import parameter_files
 
     from .scenario import NODES, ScenarioError, scenario_from_document
 

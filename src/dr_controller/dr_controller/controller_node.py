@@ -31,6 +31,18 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from dr_common.ros.node_runtime import run, wall_timer
+from dr_common.ros.parameters import check_update, declare_model
+from dr_common.ros.topics import (
+    ACTUATION,
+    ADAPTATION_STATUS,
+    DISPLACEMENTS,
+    LOOP_QOS,
+    SAMPLE_QOS,
+    STATUS_QOS,
+)
+from dr_common.stamps import stamp_of_sample
+from dr_common.wire import decode_displacement, encode_actuation
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,18 +51,6 @@ from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSa
 
 from .config import ControllerConfig
 from .delay_law import Command, DelayBufferError, DelayedFeedbackController, InvalidPairError
-from .node_runtime import run, wall_timer
-from .ros_parameters import check_update, declare_model
-from .topics import (
-    ACTUATION,
-    ADAPTATION_STATUS,
-    DISPLACEMENTS,
-    LOOP_QOS,
-    SAMPLE_QOS,
-    STATUS_QOS,
-    stamp_of_sample,
-)
-from .wire import decode_displacement, encode_actuation
 
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',

@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Annotated, Any, NamedTuple
 
 from builtin_interfaces.msg import Time
-from dr_controller.node_runtime import request_exit, run, wall_timer
-from dr_controller.parameters import ParameterError
-from dr_controller.ros_parameters import declare_model, model_defaults
-from dr_controller.topics import (
+from dr_common.parameters import ParameterError
+from dr_common.ros.node_runtime import request_exit, run, wall_timer
+from dr_common.ros.parameters import declare_model, model_defaults
+from dr_common.ros.topics import (
     ADAPTATION_STATUS,
     CLOCK,
     CLOCK_QOS,

@@ -231,9 +231,9 @@ def load_plant_config(path: str | Path, overrides: Iterable[str] = ()) -> PlantS
     """Read the ``plant_sim`` section of a scenario file, validated (for plant-side tools).
 
     ``overrides`` are ``plant_sim.dotted.name=value`` items. Raises
-    :class:`dr_controller.parameters.ParameterError` naming the field.
+    :class:`dr_common.parameters.ParameterError` naming the field.
     """
-    from dr_controller.parameters import (
+    from dr_common.parameters import (
         ParameterError,
         apply_overrides,
         read_parameter_file,

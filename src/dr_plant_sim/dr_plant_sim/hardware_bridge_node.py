@@ -24,7 +24,7 @@ thread), by a reader thread that wakes the executor through a guard condition
 (``guard``; the EventsExecutor refuses guard conditions, so ``main`` runs that mode on
 the SingleThreadedExecutor), or by an executor timer draining the non-blocking socket
 every ``poll_period`` (``timer``). The messages are the raw CDR bytes of
-:mod:`dr_controller.wire`, as between the other nodes.
+:mod:`dr_common.wire`, as between the other nodes.
 
 With ``expected_subscribers`` > 0 the bridge sends nothing to the target until the graph
 is there, so a target started with ``dr-rig-emulator --wait-for-bridge`` begins its run
@@ -46,11 +46,18 @@ from diagnostic_msgs.msg import (
     DiagnosticStatus,
     KeyValue,
 )
-from dr_controller.node_runtime import request_exit, run
-from dr_controller.parameters import ParameterError
-from dr_controller.ros_parameters import check_update, declare_model
-from dr_controller.topics import ACTUATION, DISPLACEMENTS, LOOP_QOS, REALTIME_QOS
-from dr_controller.wire import WireError, decode_actuation, encode_displacement
+from dr_common.parameters import ParameterError
+from dr_common.ros.node_runtime import request_exit, run
+from dr_common.ros.parameters import check_update, declare_model
+from dr_common.ros.topics import (
+    ACTUATION,
+    DIAGNOSTICS,
+    DIAGNOSTICS_QOS,
+    DISPLACEMENTS,
+    LOOP_QOS,
+    REALTIME_QOS,
+)
+from dr_common.wire import WireError, decode_actuation, encode_displacement
 from rcl_interfaces.msg import (
     SetParametersResult,
 )
@@ -73,8 +80,6 @@ from .rig_link import (
     SampleTracker,
     quantiles_us,
 )
-
-DIAGNOSTICS = 'diagnostics'
 
 
 class HardwareBridge(Node):
@@ -115,7 +120,8 @@ class HardwareBridge(Node):
 
         self._publisher = self.create_publisher(DisplacementSample, DISPLACEMENTS,
                                                 REALTIME_QOS)
-        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
+                                                  DIAGNOSTICS_QOS)
         self._subscription = self.create_subscription(
             ActuationCommand, ACTUATION, self._on_command, LOOP_QOS, raw=True)
         self._graph_ready = config.expected_subscribers == 0

@@ -23,9 +23,9 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from dr_controller.node_runtime import request_exit, run, wall_timer
-from dr_controller.ros_parameters import declare_model, model_defaults
-from dr_controller.topics import (
+from dr_common.ros.node_runtime import request_exit, run, wall_timer
+from dr_common.ros.parameters import declare_model, model_defaults
+from dr_common.ros.topics import (
     ACTUATION,
     CLOCK,
     CLOCK_QOS,
@@ -33,9 +33,9 @@ from dr_controller.topics import (
     LOOP_QOS,
     REALTIME_QOS,
     SAMPLE_QOS,
-    stamp_of_sample,
 )
-from dr_controller.wire import decode_actuation, encode_displacement
+from dr_common.stamps import stamp_of_sample
+from dr_common.wire import decode_actuation, encode_displacement
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.timer import Timer

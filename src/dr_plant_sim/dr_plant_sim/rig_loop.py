@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from dr_common.ros.node_runtime import run
 from dr_controller.controller_node import ControllerNode
-from dr_controller.node_runtime import run
 
 from .hardware_bridge_node import HardwareBridge
 

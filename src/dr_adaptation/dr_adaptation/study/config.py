@@ -30,7 +30,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, NamedTuple
 
-from dr_controller.parameters import (
+from dr_common.parameters import (
     ParameterError,
     describe_validation_error,
     read_parameter_file,

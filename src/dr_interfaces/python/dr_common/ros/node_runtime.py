@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.timer import Timer
 
-from .parameters import ROS_STANDARD_PARAMETERS, ParameterError
-from .ros_parameters import unknown_overrides
+from dr_common.parameters import ROS_STANDARD_PARAMETERS, ParameterError
+from dr_common.ros.parameters import unknown_overrides
 
 
 def _first_line(err: Exception) -> str:

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  The project's Fast DDS defaults (rmw_fastrtps_cpp), set by dr_controller.node_runtime
+  The project's Fast DDS defaults (rmw_fastrtps_cpp), set by dr_common.ros.node_runtime
   when FASTRTPS_DEFAULT_PROFILES_FILE is not set already.
 
   A participant that dies without leaving (SIGKILL, a crash) stays matched until its
@@ -16,7 +16,7 @@
   then stalled for good: seen in bench/bench_soak.py (the recorder stuck at sample
   42,100 of 50,000 while the plant went on) and reproduced by a slow reader of a
   20,000-sample burst (5,158 arrived; all 20,000 with these limits). The limits below
-  match the per-sample topics' history (dr_controller.topics.SAMPLE_DEPTH, 100,000).
+  match the per-sample topics' history (dr_common.ros.topics.SAMPLE_DEPTH, 100,000).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

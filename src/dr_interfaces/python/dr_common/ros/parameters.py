@@ -28,7 +28,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .parameters import (
+from dr_common.parameters import (
     ParameterError,
     flatten,
     leaf_descriptions,
@@ -36,7 +36,7 @@ from .parameters import (
     unflatten,
     validate,
 )
-from .parameters import leaves as _leaves
+from dr_common.parameters import leaves as _leaves
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
 
