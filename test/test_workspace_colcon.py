@@ -133,3 +133,27 @@ def test_config_files_are_installed(colcon_install: Path) -> None:
     share = colcon_install / 'dr_adaptation' / 'share' / 'dr_adaptation' / 'config'
     installed = sorted(p.name for p in share.glob('*.yaml'))
     assert installed == configs
+
+
+def test_dr_interfaces_installs_dr_common_with_its_fast_dds_profile(colcon_install: Path) -> None:
+    """Install dr_common (src/dr_interfaces/python) with dr_interfaces, importable there.
+
+    Every file of the source lands in dr_interfaces' Python directory, and the package
+    imports from there (ahead of the venv's editable path), profile file included.
+    """
+    version = f'python{sys.version_info.major}.{sys.version_info.minor}'
+    site = colcon_install / 'dr_interfaces' / 'lib' / version / 'site-packages'
+    source = ROOT / 'src' / 'dr_interfaces' / 'python' / 'dr_common'
+    for path in sorted(source.rglob('*')):
+        if path.is_file() and '__pycache__' not in path.parts:
+            relative = path.relative_to(source.parent)
+            assert (site / relative).is_file(), f'{relative} not installed'
+    code = ('import dr_common.topics, dr_common.ros.node_runtime as r\n'
+            'print(dr_common.topics.__file__); print(r.DDS_PROFILES.is_file())\n')
+    # PYTHONPATH comes before the venv's site-packages and its dr_common.pth entry.
+    env = dict(os.environ, PYTHONPATH=str(site))
+    result = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    where, profile = result.stdout.split()
+    assert Path(where).is_relative_to(site) and profile == 'True'

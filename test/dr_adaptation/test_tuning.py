@@ -5,6 +5,7 @@ from __future__ import annotations
 import cmath
 import math
 
+import numpy as np
 import pytest
 from dr_adaptation.tuning import (
     EquivalentStiffnessDamping,
@@ -29,12 +30,15 @@ def _dr_residual(mass: float, stiffness: float, damping: float, frequency_hz: fl
 
 
 def test_reference_desired_pair() -> None:
-    # Real values of the physics reference, Sec. 5: m_a = 0.5, k = 800 + 50,
-    # c = 1.5 + 0.3, 7.5 Hz -> g_c = 273.80 N/m, tau_c = 73.351 ms (independent values).
+    # Real values of docs/physics.md, Sec. 5: m_a = 0.5, k = 800 + 50, c = 1.5 + 0.3,
+    # 7.5 Hz -> g_c = 273.80 N/m, tau_c = 73.351 ms (the reference's 5 digits); the
+    # pair puts jw on the DR subsystem (7), checked on its own below.
     pair = tuned_pair(0.5, 850.0, 1.8, 7.5)
     assert isinstance(pair, TunedPair)
     assert pair.gain == pytest.approx(273.80, rel=5e-5)  # 5 significant digits
     assert pair.delay == pytest.approx(73.351e-3, rel=5e-5)
+    residual, scale = _dr_residual(0.5, 850.0, 1.8, 7.5, pair)
+    assert residual <= 1e-13 * scale
 
 
 def test_reference_nominal_pair() -> None:
@@ -138,16 +142,22 @@ def test_tuning_the_equivalent_values_returns_the_pair(mass: float, gain: float,
     assert abs(wrapped) * omega * gain <= 1e-12 * scale
 
 
-def test_reference_equivalent_values() -> None:
+def test_equivalent_values_are_what_a_time_domain_fit_of_the_delayed_force_gives() -> None:
     # The realised nominal pair of the default scenario (0.95 g_n, tau_n + 0.8 ms) seen
     # by the real absorber at 7.5 Hz, eqs. (13, 14): the lumped errors of Sec. 4.1.
+    # Independent of the phasor formula: on x_a(t) = cos(w t) the absorber equation
+    # m x'' + c x' + k x = g x(t - tau) must hold at every t; (k, c) are the least-squares
+    # fit of that equation over one period of samples (x'' = -w^2 x, x' = -w sin(w t)).
     gain, delay = tuned_pair(0.52, 825.0, 1.55, 7.53)
-    k_eq, c_eq = equivalent_stiffness_damping(0.5, 0.95 * gain, delay + 0.8e-3, 7.5)
-    omega = 2.0 * math.pi * 7.5
-    assert k_eq == pytest.approx(0.95 * gain * math.cos(omega * (delay + 0.8e-3))
-                                 + 0.5 * omega**2, rel=1e-14)
-    assert c_eq == pytest.approx(-0.95 * gain * math.sin(omega * (delay + 0.8e-3)) / omega,
-                                 rel=1e-14)
+    g, tau, mass, omega = 0.95 * gain, delay + 0.8e-3, 0.5, 2.0 * math.pi * 7.5
+    t = np.linspace(0.0, 2.0 * math.pi / omega, 257)[:-1]
+    x, velocity = np.cos(omega * t), -omega * np.sin(omega * t)
+    force = g * np.cos(omega * (t - tau))  # the delayed feedback force on the absorber
+    (k_fit, c_fit), *_ = np.linalg.lstsq(np.column_stack([x, velocity]),
+                                         force + mass * omega**2 * x, rcond=None)
+    k_eq, c_eq = equivalent_stiffness_damping(mass, g, tau, 7.5)
+    assert k_eq == pytest.approx(k_fit, rel=1e-12)
+    assert c_eq == pytest.approx(c_fit, rel=1e-12)
     assert c_eq > 0.0  # the delay is within half a period: the force adds damping
 
 

@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 import numpy as np
 import yaml
 from dr_common import topics
+from dr_common.stamps import stamp_of_sample
 from dr_common.topics import (
     ACTUATION_TYPE,
     CLOCK_TYPE,
@@ -72,6 +73,9 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from .messages import decision_to_status, start_status, status_to_decision
+from .supervisor import State, Supervisor
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -622,9 +626,6 @@ def status_messages(decisions: Iterable[Decision], sample_rate_hz: float, *,
     ``start_fields`` are those the supervisor node sets in its START status
     (``next_event_sample``, ``k_hat``, ``c_hat``, ``frequency_hz``).
     """
-    from .messages import decision_to_status, start_status
-    from .supervisor import State
-
     fields = dict(start_fields or {})
     next_event = int(fields.pop('next_event_sample', 0))
     messages = [_status_message(start_status(next_event, State.PASSIVE, 'supervisor started',
@@ -645,10 +646,6 @@ def write_run_record(path: str | Path, record: RunRecord, scenario: Scenario, *,
     ``plant_sim.lockstep.clock_every`` samples. ``saturated`` and ``enabled`` of the
     commands are reconstructed (|u| at the force limit; the decisions' ``enabled``).
     """
-    from dr_common.stamps import stamp_of_sample
-
-    from .supervisor import Supervisor
-
     store = typestore()
     types = store.types
     time_type, header_type = types['builtin_interfaces/msg/Time'], types['std_msgs/msg/Header']
@@ -810,8 +807,6 @@ def read_run(path: str | Path, *, scenario_path: str | Path | None = None,
         Not a bag, unreadable (truncated) files, the ``displacements`` topic (or, with
         ``need_statuses``, ``adaptation_status``) missing or of another type.
     """
-    from .messages import status_to_decision
-
     bag = Path(path)
     scenario, scenario_text = read_scenario(bag, scenario_path, overrides)
     reader = open_reader(bag)
