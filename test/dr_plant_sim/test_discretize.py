@@ -1,4 +1,9 @@
-"""The exact sampled map against independent computations."""
+"""The exact sampled map against independent computations.
+
+The reference plant is :class:`NewtonModel`, the equations of motion written here force
+by force for each mass (eq. (1) and Appendix B), not the code's ``second_order_model``;
+``test_state_space_is_newtons_law`` compares the two.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from dr_plant_sim.discretize import (
 )
 from dr_plant_sim.plant import second_order_model, state_space
 from dr_plant_sim.sampled import SampledPlant
+from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 PERIOD = 1.0e-3
@@ -32,9 +38,49 @@ def default_config(extra_delay: float = 0.8e-3, **kwargs: object) -> PlantSimCon
     )
 
 
+class NewtonModel:
+    """z' = A z + b_u u + b_f f of the plant, from Newton's law for each mass.
+
+    DOFs q = [x_p, x_a, x_1, ..., x_n], z = [q, q']. The primary is grounded by k_p, c_p;
+    the absorber couples to it by k_a, c_a and is grounded by k_g, c_g; the actuator
+    pushes +u on the absorber and -u on the primary; f acts on the primary; chain mass
+    i hangs on the one before it (the primary for i = 1) by k_i, c_i (Appendix B).
+    """
+
+    def __init__(self, config: PlantSimConfig) -> None:
+        self.primary, self.absorber, self.chain = (config.primary, config.absorber,
+                                                   config.primary.chain)
+        n = 2 + len(self.chain.masses)
+        self.a = np.column_stack([self.derivative(np.eye(2 * n)[j], 0.0, 0.0)
+                                  for j in range(2 * n)])
+        self.b_u = self.derivative(np.zeros(2 * n), 1.0, 0.0)
+        self.b_f = self.derivative(np.zeros(2 * n), 0.0, 1.0)
+
+    def derivative(self, z: NDArray[np.float64], u: float, f: float) -> NDArray[np.float64]:
+        n = z.size // 2
+        x, v = z[:n], z[n:]
+        pr, ab = self.primary, self.absorber
+        force = np.zeros(n)
+        force[0] = -pr.stiffness * x[0] - pr.damping * v[0] - u + f
+        link = ab.stiffness * (x[1] - x[0]) + ab.damping * (v[1] - v[0])  # pulls p to a
+        force[0] += link
+        force[1] = -link - ab.ground_stiffness * x[1] - ab.ground_damping * v[1] + u
+        masses = [pr.mass, ab.mass]
+        previous = 0
+        for i, (m_i, k_i, c_i) in enumerate(zip(self.chain.masses, self.chain.stiffnesses,
+                                                 self.chain.dampings, strict=True)):
+            dof = 2 + i
+            link = k_i * (x[dof] - x[previous]) + c_i * (v[dof] - v[previous])
+            force[previous] += link
+            force[dof] -= link
+            masses.append(m_i)
+            previous = dof
+        return np.concatenate([v, force / np.array(masses)])
+
+
 def eigen_integrals(config: PlantSimConfig):
     """Phi, Gamma_a, Gamma_b, Gamma_osc from A = V diag(lambda) V^-1 (closed forms)."""
-    ss = state_space(second_order_model(config.primary, config.absorber))
+    ss = NewtonModel(config)
     lam, vec = np.linalg.eig(ss.a)
     inv = np.linalg.inv(vec)
     t = config.sample_period
@@ -71,13 +117,48 @@ def test_map_matches_eigendecomposition(extra_delay: float) -> None:
     assert (m.delay_samples, m.delay_fraction) == (whole, pytest.approx(rest, abs=1e-15))
 
 
-@pytest.mark.parametrize('extra_delay', [0.0, 0.8e-3])
-def test_one_interval_matches_fine_runge_kutta(extra_delay: float) -> None:
-    config = default_config(extra_delay)
-    m = sampled_map(config)
+def decoupled_config(**excitation: float) -> PlantSimConfig:
+    """Absorber and primary not coupled, both undamped: two independent oscillators."""
+    return PlantSimConfig(
+        primary=PrimaryConfig(mass=2.0, stiffness=8000.0, damping=0.0),
+        absorber=AbsorberConfig(
+            mass=0.5, stiffness=0.0, damping=0.0, ground_stiffness=850.0, ground_damping=0.0
+        ),
+        excitation=ExcitationConfig(**excitation),
+        duration=20.0,
+    )
+
+
+def chain_config() -> PlantSimConfig:
+    """Return the default plant with a 2-mass chain behind the primary (Appendix B)."""
+    from dr_plant_sim.config import ChainConfig
+
+    chain = ChainConfig(masses=(1.0, 0.5), stiffnesses=(3000.0, 1000.0), dampings=(2.0, 1.0))
+    return PlantSimConfig(primary=PrimaryConfig(chain=chain),
+                          actuator=ActuatorConfig(extra_delay=0.3e-3))
+
+
+@pytest.mark.parametrize('config', [default_config(0.0), default_config(0.8e-3),
+                                    chain_config(), decoupled_config(amplitude=1.0)],
+                         ids=['2dof', '2dof_extra_delay', 'chain', 'decoupled'])
+def test_state_space_is_newtons_law(config: PlantSimConfig) -> None:
     ss = state_space(second_order_model(config.primary, config.absorber))
+    newton = NewtonModel(config)
+    assert ss.a == pytest.approx(newton.a, rel=0, abs=1e-12 * np.abs(newton.a).max())
+    assert ss.b_u == pytest.approx(newton.b_u, rel=0, abs=1e-15)
+    assert ss.b_f == pytest.approx(newton.b_f, rel=0, abs=1e-15)
+
+
+@pytest.mark.parametrize('config', [default_config(0.0), default_config(0.8e-3),
+                                    chain_config()],
+                         ids=['2dof', '2dof_extra_delay', 'chain'])
+def test_one_interval_matches_fine_runge_kutta(config: PlantSimConfig) -> None:
+    """One sample interval of the map against DOP853 on Newton's equations (NewtonModel)."""
+    m = sampled_map(config)
+    ss = NewtonModel(config)
+    n = ss.b_u.size // 2
     rng = np.random.default_rng(7)
-    z0 = rng.normal(size=4) * np.array([1e-3, 1e-3, 1e-1, 1e-1])
+    z0 = rng.normal(size=2 * n) * np.concatenate([np.full(n, 1e-3), np.full(n, 1e-1)])
     phase0 = 1.234
     f_early, f_late = 0.7, -0.4
     w = 2.0 * math.pi * config.excitation.frequency_hz
@@ -85,7 +166,7 @@ def test_one_interval_matches_fine_runge_kutta(extra_delay: float) -> None:
 
     def rhs(force: float):
         def f(s: float, z: np.ndarray) -> np.ndarray:
-            return ss.a @ z + ss.b_u * force + ss.b_f * a * math.sin(phase0 + w * s)
+            return ss.derivative(z, force, a * math.sin(phase0 + w * s))
 
         return f
 
@@ -102,18 +183,6 @@ def test_one_interval_matches_fine_runge_kutta(extra_delay: float) -> None:
     z_map = m.augmented @ inputs
     # DOP853 at rtol 1e-13 over one short step: ~1e-12 relative per component.
     assert z_map == pytest.approx(z, rel=1e-10, abs=1e-16)
-
-
-def decoupled_config(**excitation: float) -> PlantSimConfig:
-    """Absorber and primary not coupled, both undamped: two independent oscillators."""
-    return PlantSimConfig(
-        primary=PrimaryConfig(mass=2.0, stiffness=8000.0, damping=0.0),
-        absorber=AbsorberConfig(
-            mass=0.5, stiffness=0.0, damping=0.0, ground_stiffness=850.0, ground_damping=0.0
-        ),
-        excitation=ExcitationConfig(**excitation),
-        duration=20.0,
-    )
 
 
 def test_free_undamped_oscillators_follow_cosines() -> None:
@@ -163,7 +232,7 @@ def test_sweep_matches_fine_runge_kutta() -> None:
         m = plant.read()
         x[k] = m.x_p, m.x_a
         plant.write(0.0)
-    ss = state_space(second_order_model(config.primary, config.absorber))
+    ss = NewtonModel(config)
 
     def rhs(t: float, z: np.ndarray) -> np.ndarray:
         return ss.a @ z + ss.b_f * 2.0 * math.sin(excitation.phase_at(t))
@@ -195,7 +264,7 @@ def _one_step_excitation_error(frequency_hz: float, period: float) -> tuple[floa
         worst = max(worst, float(np.abs(diff).max()))
     # |z error| <= sup|f - p| * int_0^T |e^{A (T - s)} b_f| ds, sup|f - p| <= (wT)^6/46080,
     # and |e^{A s} b_f| <= e^{|A| s} |b_f| bounds the integral by T e^{|A| T} |b_f|.
-    ss = state_space(second_order_model(config.primary, config.absorber))
+    ss = NewtonModel(config)
     w = 2.0 * math.pi * frequency_hz
     force_bound = (w * period) ** 6 / 46080.0
     norm_a = np.linalg.norm(ss.a, 2)
@@ -232,13 +301,7 @@ def test_oscillator_basis_refuses_a_sweep() -> None:
 
 
 def test_chain_plant_map_matches_eigendecomposition() -> None:
-    from dr_plant_sim.config import ChainConfig
-
-    chain = ChainConfig(masses=(1.0, 0.5), stiffnesses=(3000.0, 1000.0), dampings=(2.0, 1.0))
-    config = PlantSimConfig(
-        primary=PrimaryConfig(chain=chain),
-        actuator=ActuatorConfig(extra_delay=0.3e-3),
-    )
+    config = chain_config()
     m = sampled_map(config)
     phi, early, late, osc = eigen_integrals(config)
     assert m.transition.shape == (8, 8)
