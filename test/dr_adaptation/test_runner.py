@@ -1,11 +1,15 @@
 """The offline runner on the shipped scenarios: the release targets of the core.
 
-Reference values are the physics reference's (docs/physics.md, section 5), an
-independent computation; tolerances follow how many digits it gives.
+The reference values of docs/physics.md, section 5, are this project's own earlier
+computation, so here they are *regression values*: they catch a change of the results,
+not an error both computations share. Tolerances follow the digits the page gives.
+Where an independent check exists it is made as well: the pairs put jw on the DR
+subsystem (7), checked with the characteristic function written out here.
 """
 
 from __future__ import annotations
 
+import cmath
 import json
 import math
 from pathlib import Path
@@ -30,18 +34,28 @@ def paper():
     return scenario, record, summary
 
 
-def test_desired_and_nominal_pairs_equal_the_reference_to_5_digits(paper):
+def test_desired_and_nominal_pairs_cancel_at_the_frequency_and_match_the_regression_values(
+        paper):
     _, _, summary = paper
+    # (7) at s = jw: m_a s^2 + c s + k - g e^{-s tau} = 0 with the real (desired) and the
+    # nominal absorber totals of the scenario, at 7.5 Hz and 7.53 Hz.
+    for key, (mass, stiffness, damping, frequency_hz) in (
+            ('desired_pair', (0.5, 850.0, 1.8, 7.5)), ('nominal_pair', (0.52, 825.0, 1.55, 7.53))):
+        s = 2j * math.pi * frequency_hz
+        pair = summary[key]
+        residual = mass * s * s + damping * s + stiffness - pair['gain'] * cmath.exp(
+            -s * pair['delay'])
+        assert abs(residual) <= 1e-12 * (abs(mass * s * s) + stiffness), key
     assert summary['desired_pair']['gain'] == pytest.approx(273.80, rel=5e-5)
     assert summary['desired_pair']['delay'] == pytest.approx(73.351e-3, rel=5e-5)
     assert summary['nominal_pair']['gain'] == pytest.approx(346.84, rel=5e-5)
     assert summary['nominal_pair']['delay'] == pytest.approx(70.904e-3, rel=5e-5)
 
 
-def test_rms_levels_match_the_reference(paper):
+def test_rms_levels_match_the_regression_values(paper):
     _, _, summary = paper
     levels = summary['rms']
-    # The reference gives 3 significant digits ("about"): 2.15e-4 and 1.27e-4 m.
+    # Regression values (docs/physics.md, Sec. 5, 3 digits): 2.15e-4 and 1.27e-4 m.
     assert levels['passive'] == pytest.approx(2.15e-4, rel=5e-3)
     assert levels['nominal_dr'] == pytest.approx(1.27e-4, rel=1e-2)
     # About 7.9e-6 after step 1 and 2.3e-7 after step 3 (2 digits given).
@@ -70,7 +84,7 @@ def test_realised_pair_converges_to_the_desired_one_less_half_a_sample(paper):
                                      rel=1e-3)
 
 
-def test_rightmost_root_of_the_desired_pair(paper):
+def test_rightmost_root_of_the_desired_pair_matches_the_regression_value(paper):
     _, _, summary = paper
     assert summary['spectrum']['rightmost_root_re'] == pytest.approx(-0.86, abs=0.005)
     assert summary['spectrum']['rightmost_root_im'] == pytest.approx(43.9, abs=0.05)
@@ -162,11 +176,12 @@ def test_rig_scenario_reaches_the_noise_floor_offline_and_holds_there():
         assert final < scenario.supervisor.thresholds.lower
 
 
-def test_a_pair_the_controller_would_refuse_is_held_offline_as_in_the_graph():
+def test_a_pair_longer_than_max_delay_is_held_offline_by_single_and_batch_runs():
     # With f^ detected there is no scenario check of max_delay against the tuned delay:
-    # here the nominal pair's 70.9 ms does not fit a 50 ms buffer. dr_controller refuses
-    # such a set and the supervisor holds (supervisor_node); the offline runners do the
-    # same instead of failing, each with its own scenario's max_delay.
+    # here the nominal pair's 70.9 ms does not fit a 50 ms buffer. The offline runners
+    # then hold the previous pair instead of failing (the node graph's counterpart, the
+    # controller refusing the set, is tested in test_controller_node.py; this test does
+    # not run the graph), each batch case with its own scenario's max_delay.
     overrides = ['adaptation_supervisor.nominal.frequency_hz=0.0',
                  'dr_controller.max_delay=0.05', 'plant_sim.duration=22.0']
     small = load_scenario(CONFIG / 'paper_sim.yaml', overrides)
