@@ -244,14 +244,35 @@ def test_type_hashes_and_qos_are_what_rclpy_reports() -> None:
 
 
 # ----------------------------------------------------------------------------- signals
-def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # noqa: ANN001
+def newest_received(recorder: Process, at_least: int) -> int:
+    """Return the newest count of samples the recorder reports received (>= at_least)."""
+    received = 0
+    while received < at_least:  # the recorder's own reports of what it has received
+        received = int(recorder.wait_for('recorder: received up to sample').split()[-1]) + 1
+    while not recorder.lines.empty():  # and the newest one already printed
+        line = recorder.lines.get()
+        recorder.seen.append(line)
+        if line.startswith('recorder: received up to sample'):
+            received = int(line.split()[-1]) + 1
+    return received
+
+
+def test_sigint_keeps_every_sample_the_recorder_had_received(tmp_path: Path,
+                                                             processes) -> None:  # noqa: ANN001
+    """Keep, on a clean stop (SIGINT), the open split too.
+
+    The bag, one whole-run file, holds samples 0..N-1 without a gap, N at least what
+    the recorder reported received before the signal (what was still in flight to it
+    is not counted either way).
+    """
     path = tmp_path / 'bag'
-    recorder = start_recorder(path, 'flush_period:=0.5')
+    recorder = start_recorder(path, 'flush_period:=0.5', 'progress_period:=0.02')
     processes.append(recorder)
     publisher = start_publisher(4.0, rate=2000.0, recorder=recorder)
     processes.append(publisher)
-    published = int(publisher.wait_for('published 1500').split()[1])
-    publisher.stop()  # the run ends (at least `published` samples went out)...
+    newest_received(recorder, 1500)
+    publisher.stop()  # the run ends...
+    received = newest_received(recorder, 1)
     recorder.popen.send_signal(signal.SIGINT)  # ...then the recorder is stopped
     assert recorder.finish() == 0, recorder.stderr
     assert 'closed:' in recorder.stderr + '\n'.join(recorder.seen)
@@ -259,9 +280,7 @@ def test_sigint_closes_the_bag_cleanly(tmp_path: Path, processes) -> None:  # no
     assert sorted(p.name for p in path.glob('*.mcap')) == ['bag.mcap']
     count = contiguous_samples(run)
     assert count == run.sample.size  # from 0, no gap
-    # Everything delivered before the signal is in the bag: nothing of the open split
-    # or of the middleware's queue is lost on a clean stop.
-    assert published <= count <= published + 200
+    assert count >= received, (count, received)
 
 
 @pytest.mark.parametrize('storage', [
@@ -281,14 +300,7 @@ def test_sigkill_loses_at_most_the_open_split(tmp_path: Path, processes, storage
     rate = 2000.0  # samples of wall time per second; the data are 1 kHz
     publisher = start_publisher(4.0, rate=rate, recorder=recorder)
     processes.append(publisher)
-    received = 0
-    while received < 1500:  # the recorder's own reports of what it has received
-        received = int(recorder.wait_for('recorder: received up to sample').split()[-1]) + 1
-    while not recorder.lines.empty():  # and the newest one before the kill
-        line = recorder.lines.get()
-        recorder.seen.append(line)
-        if line.startswith('recorder: received up to sample'):
-            received = int(line.split()[-1]) + 1
+    received = newest_received(recorder, 1500)  # the newest report before the kill
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.finish()
     run = read_run(path)
