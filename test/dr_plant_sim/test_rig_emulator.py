@@ -173,8 +173,15 @@ def test_samples_commands_timing_and_malformed_packets(client: object, tmp_path:
     assert 'samples in' in output and 'summary {' in output
 
 
-def test_watchdog_zeroes_the_output_in_the_stated_time_and_rearms(client: object,
-                                                                   tmp_path: Path) -> None:
+def test_watchdog_zeroes_after_its_timeout_on_the_next_tick_and_rearms(
+        client: object, tmp_path: Path) -> None:
+    """Zero u no earlier than WATCHDOG after the last command, then re-arm.
+
+    The zero comes on the first tick that would have held the command longer than
+    WATCHDOG, and the next command enables the output again. The wall-clock latency of
+    that tick (WATCHDOG + at most T on an idle machine) is printed, not asserted: a
+    loaded machine delays the target's ticks.
+    """
     emulator = rig.EmulatorProcess(client.getsockname()[1], tmp_path, '--duration', '1.2',  # type: ignore[attr-defined]
                                    '--watchdog', str(WATCHDOG))
     reply = Answerer(client, emulator)
@@ -210,7 +217,7 @@ def test_watchdog_zeroes_the_output_in_the_stated_time_and_rearms(client: object
             if p.command_sequence == last_answered]
     assert held and held[-1].sequence == first.sequence - 1
     assert (held[-1].timestamp_ns - held[0].timestamp_ns) * 1e-9 <= WATCHDOG
-    # Unloaded, the zero comes WATCHDOG + at most T after the answer (the stated time).
+    # Unloaded, the zero comes WATCHDOG + at most T after the answer (printed only).
     tick_lateness = first.timestamp_ns * 1e-9 - first.sequence * T
     print(f'watchdog: zero {waited * 1e3:.1f} ms after sample {last_answered} was sent '
           f'(tick lateness {tick_lateness * 1e3:.2f} ms)')
