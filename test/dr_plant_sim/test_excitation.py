@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from dr_controller.parameters import ParameterError, validate
+from dr_common.parameters import ParameterError, validate
 from dr_plant_sim.batch import BatchSampledPlant
 from dr_plant_sim.config import (
     ExcitationConfig,

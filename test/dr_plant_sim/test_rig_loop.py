@@ -22,9 +22,9 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from dr_common.ros.topics import ACTUATION, DISPLACEMENTS, SAMPLE_QOS  # noqa: E402
 from dr_controller.controller_node import ControllerNode  # noqa: E402
 from dr_controller.delay_law import DelayedFeedbackController  # noqa: E402
-from dr_controller.topics import ACTUATION, DISPLACEMENTS, SAMPLE_QOS  # noqa: E402
 from dr_plant_sim.config import load_plant_config  # noqa: E402
 from dr_plant_sim.hardware_bridge_node import HardwareBridge  # noqa: E402
 from dr_plant_sim.protocol import (  # noqa: E402

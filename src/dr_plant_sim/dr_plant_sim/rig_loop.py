@@ -32,8 +32,8 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
+from dr_common.ros.node_runtime import run
 from dr_controller.controller_node import ControllerNode
-from dr_controller.node_runtime import run
 from rclpy.node import Node
 
 from .hardware_bridge_node import HardwareBridge
