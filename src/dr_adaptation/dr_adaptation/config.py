@@ -44,6 +44,16 @@ class TrackingMode(StrEnum):
     TRACK = 'track'  #: f^ and its rate estimated online, the pair retuned as f^ moves
 
 
+class TrackingReference(StrEnum):
+    """Which measured signal the excitation frequency is estimated from."""
+
+    #: the excitation channel of the samples when it is finite (a force sensor or the
+    #: shaker's drive signal), x_a otherwise (a rig that does not measure the force)
+    AUTO = 'auto'
+    EXCITATION = 'excitation'  #: the excitation channel only (not tracked when NaN)
+    X_A = 'x_a'  #: x_a only (it carries the excitation while x_p is cancelled)
+
+
 class Branch(StrEnum):
     """Which family of pairs (8) tunes the DR (:func:`dr_adaptation.tuning.pair_from_phasor`)."""
 
@@ -190,6 +200,10 @@ class TrackingConfig(Frozen):
     #: off: the paper's scheme; track: f^ and its rate from x_a, the pair retuned (8) at
     #: the predicted f^ with the absorber model (T3) as f^ moves.
     mode: TrackingMode = TrackingMode.OFF
+    #: auto: the samples' excitation channel when finite, else x_a; excitation; x_a.
+    #: x_a also holds the free response of the loop, which biases the estimate when a
+    #: lightly damped root of (5) lies near the excitation frequency.
+    reference: TrackingReference = TrackingReference.AUTO
     #: Length of the newest x_a window the chirp (T1) is fitted over [s].
     window: Annotated[float, Field(gt=0.0, le=600.0, allow_inf_nan=False)] = 4.0
     #: An estimate whose fit leaves more than this fraction of the amplitude unexplained

@@ -50,16 +50,23 @@ def differing_fields(a: Decision, b: Decision) -> list[str]:
     return [name for name in COMPARED if not same_value(getattr(a, name), getattr(b, name))]
 
 
-def replay_decisions(config: SupervisorConfig, x_p: ArrayLike, x_a: ArrayLike) -> list[Decision]:
-    """Every decision a fresh supervisor takes on samples 0 .. n - 1 of x_p, x_a [m]."""
+def replay_decisions(config: SupervisorConfig, x_p: ArrayLike, x_a: ArrayLike,
+                     excitation: ArrayLike | None = None) -> list[Decision]:
+    """Every decision a fresh supervisor takes on samples 0 .. n - 1 of x_p, x_a [m].
+
+    ``excitation`` [N], the samples' excitation channel, is what frequency tracking
+    may read (``tracking.reference``); without it tracking reads x_a.
+    """
     xp = np.asarray(x_p, dtype=float)
     xa = np.asarray(x_a, dtype=float)
+    force = None if excitation is None else np.asarray(excitation, dtype=float)
     supervisor = Supervisor(config)
     decisions = []
     k = supervisor.next_event_sample
     while 0 <= k < xp.size:
         start = max(0, k + 1 - supervisor.history_length)
-        decision = supervisor.on_event(k, xp[start:k + 1], xa[start:k + 1])
+        decision = supervisor.on_event(k, xp[start:k + 1], xa[start:k + 1],
+                                       None if force is None else force[start:k + 1])
         decisions.append(decision)
         k = decision.next_event_sample
     return decisions

@@ -27,6 +27,7 @@ from dr_plant_sim.batch import BatchSampledPlant
 from dr_plant_sim.sampled import SampledPlant
 from numpy.typing import NDArray
 
+from .config import TrackingMode, TrackingReference
 from .scenario import Scenario, ScenarioError
 from .supervisor import Decision, Supervisor
 
@@ -114,7 +115,8 @@ def run_scenario(scenario: Scenario, progress: Progress | None = None,
         controller.push(k, sample.x_a)
         if k == next_event:
             start = max(0, k + 1 - supervisor.history_length)
-            last = supervisor.on_event(k, x_p[start:k + 1], x_a[start:k + 1])
+            last = supervisor.on_event(k, x_p[start:k + 1], x_a[start:k + 1],
+                                       force[start:k + 1])
             if last.pair_changed:
                 try:
                     controller.set_pair(last.gain, last.delay, from_sample=k + 1,
@@ -314,6 +316,13 @@ def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
     if not scenarios:
         msg = 'run_batch needs at least one scenario'
         raise ValueError(msg)
+    for scenario in scenarios:
+        tracking = scenario.supervisor.tracking
+        if tracking.mode is TrackingMode.TRACK and tracking.reference is not TrackingReference.X_A:
+            msg = (f'{scenario.source}: the batch loop gives the supervisors x_p and x_a only; '
+                   'a tracking scenario needs adaptation_supervisor.tracking.reference = x_a '
+                   f'here (got {tracking.reference.value})')
+            raise ValueError(msg)
     plant = BatchSampledPlant([s.plant for s in scenarios])
     n = plant.n_samples
     fs = plant.sample_rate_hz

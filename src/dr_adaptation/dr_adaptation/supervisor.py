@@ -33,6 +33,7 @@ from .config import (
     Strategy,
     SupervisorConfig,
     TrackingMode,
+    TrackingReference,
 )
 from .correction import (
     cycle_mismatch,
@@ -44,7 +45,7 @@ from .correction import (
 )
 from .free_response import FreeResponseAssessment, FreeResponseMonitor, free_part
 from .frequency import FrequencyError
-from .tracking import PhasorModel, PhasorPoint, estimate_chirp
+from .tracking import ChirpEstimate, PhasorModel, PhasorPoint, estimate_chirp
 from .tuning import pair_from_phasor
 
 
@@ -209,6 +210,8 @@ class Supervisor:
         self._step_hz = math.nan
         #: (sample, f^ [Hz]) of the last estimate taken (tracking).
         self._tracked_at: tuple[int, float] | None = None
+        #: First sample after a change of the excitation seen by the tracker.
+        self._changed_at: int | None = None
         #: The model and _tuned_at_hz before the event (refuse() restores them).
         self._before_tracking: tuple[PhasorModel | None, float] = (None, math.nan)
         #: The negative-gain family of (8) (tuning.branch; auto decides at the switch-on).
@@ -253,7 +256,8 @@ class Supervisor:
         return needed
 
     # ----------------------------------------------------------------- events
-    def on_event(self, sample: int, x_p: ArrayLike, x_a: ArrayLike) -> Decision:
+    def on_event(self, sample: int, x_p: ArrayLike, x_a: ArrayLike,
+                 excitation: ArrayLike | None = None) -> Decision:
         """Decide at ``sample`` from the most recent samples of x_p and x_a [m].
 
         Parameters
@@ -263,6 +267,9 @@ class Supervisor:
         x_p, x_a : array_like
             The newest ``min(history_length, sample + 1)`` measured samples, the last one
             being ``sample``.
+        excitation : array_like, optional
+            The same samples of the excitation channel [N] (NaN where not measured);
+            only frequency tracking reads it (``tracking.reference``).
 
         Returns
         -------
@@ -280,6 +287,13 @@ class Supervisor:
             msg = (f'on_event needs the newest {expected} samples of x_p and x_a '
                    f'(got {xp.shape} and {xa.shape})')
             raise ValueError(msg)
+        force = None
+        if excitation is not None:
+            force = np.asarray(excitation, dtype=float)
+            if force.shape != (expected,):
+                msg = (f'on_event needs the newest {expected} samples of the excitation '
+                       f'(got {force.shape})')
+                raise ValueError(msg)
         since_last = min(expected, sample - self._last_event)
         self._last_event = sample
         if self._stop_pending is not None:  # a refused safety stop: ask again
@@ -303,7 +317,7 @@ class Supervisor:
         if bound > 0 and peak > bound:
             return self._safety_stop(
                 sample, f'displacement {peak:.3g} m above the bound {bound:.3g} m')
-        tracking_note = self._track(sample, xa) if self._tracking else None
+        tracking_note = self._track(sample, xa, force) if self._tracking else None
         self._free_assessment = None
         if self._free is not None and self.gain != 0 and self.enabled:
             self._free.update(sample, xp)
@@ -322,8 +336,12 @@ class Supervisor:
         return decision
 
     # ----------------------------------------------------------------- tracking
-    def _track(self, sample: int, xa: np.ndarray) -> str | None:
-        """Estimate f^ and its rate from the newest x_a (T1); return why not, if not.
+    def _track(self, sample: int, xa: np.ndarray, force: np.ndarray | None) -> str | None:
+        """Estimate f^ and its rate from the newest x_a or excitation (T1).
+
+        Returns why not, if not. ``tracking.reference`` chooses the signal: the
+        excitation channel is the excitation alone; x_a carries it too while x_p is
+        cancelled, with the loop's free response beside it.
 
         An estimate whose fit leaves more than ``tracking.max_residual`` of the amplitude
         unexplained is not taken: the window holds more than one chirp (a free response
@@ -336,25 +354,44 @@ class Supervisor:
         """
         if xa.size < self._tracking_samples:
             return 'frequency not tracked yet: the first window is not full'
-        # SAMPLES_PER_PERIOD samples a period are plenty for the fit; the newest sample
-        # is always one of them. The statistical error grows by sqrt(stride) only.
+        reference = self.config.tracking.reference
+        signal = xa
+        if reference is not TrackingReference.X_A:
+            window = force[-self._tracking_samples:] if force is not None else None
+            if force is not None and window is not None and bool(np.all(np.isfinite(window))):
+                signal = force
+            elif reference is TrackingReference.EXCITATION:
+                return 'frequency not tracked: no finite excitation samples in the window'
+        length = self._tracking_samples
+        short = max(8, length // 4)
+        if self._changed_at is not None:  # the window starts at the change
+            if sample - self._changed_at >= length:
+                self._changed_at = None
+            else:
+                length = max(short, sample - self._changed_at)
         guess = self.frequency_hz if self._tracked_at is not None else None
-        stride = 1
-        if guess is not None:
-            stride = max(1, int(self.sample_rate_hz / (SAMPLES_PER_PERIOD * guess)))
-        data = xa[-self._tracking_samples:][::-1][::stride][::-1]
         try:
-            estimate = estimate_chirp(data, self.sample_rate_hz / stride, guess,
-                                      self.frequency_rate_hz_per_s)
+            estimate = self._chirp(signal[-length:], guess)
         except FrequencyError as err:
             return f'frequency not tracked: {err}'
-        if not 0.0 < estimate.frequency_hz < 0.5 * self.sample_rate_hz:
-            return f'frequency not tracked: estimate {estimate.frequency_hz:.6g} Hz'
         limit = self.config.tracking.max_residual
         if not estimate.residual <= limit and self._tracked_at is not None:
             self.frequency_rate_hz_per_s = 0.0
-            return (f'frequency held: the chirp fit leaves {estimate.residual:.3g} of '
-                    f'the amplitude (> {limit:g})')
+            why = (f'frequency held: the chirp fit leaves {estimate.residual:.3g} of the '
+                   f'amplitude (> {limit:g})')
+            if signal is xa or length <= short:
+                return why
+            # The excitation alone: a window it does not explain holds a change (a
+            # step). If the newest quarter is one chirp, the change is behind it: take
+            # the estimate from there, and grow the window from the change. (Not done
+            # on x_a, whose free response fits one chirp over a short window as well.)
+            try:
+                estimate = self._chirp(signal[-short:], None)
+            except FrequencyError:
+                return why
+            if not estimate.residual <= limit:
+                return why
+            self._changed_at = sample + 1 - short
         self._tracked_at = (sample, estimate.frequency_hz)
         self.frequency_hz = estimate.frequency_hz
         self.frequency_std_hz = estimate.std_error_hz
@@ -362,6 +399,24 @@ class Supervisor:
         if self._free is not None:
             self._free.set_frequency(self.frequency_hz)
         return None
+
+    def _chirp(self, signal: np.ndarray, guess: float | None) -> ChirpEstimate:
+        """Fit (T1) to ``signal``, about SAMPLES_PER_PERIOD samples a period of it.
+
+        The newest sample is always one of those taken; the statistical error grows by
+        sqrt(stride) only. Raises FrequencyError, also for an estimate outside
+        (0, f_s / 2).
+        """
+        stride = 1
+        if guess is not None:
+            stride = max(1, int(self.sample_rate_hz / (SAMPLES_PER_PERIOD * guess)))
+        rate = self.frequency_rate_hz_per_s if guess is not None else 0.0
+        estimate = estimate_chirp(signal[::-1][::stride][::-1], self.sample_rate_hz / stride,
+                                  guess, rate)
+        if not 0.0 < estimate.frequency_hz < 0.5 * self.sample_rate_hz:
+            msg = f'estimate {estimate.frequency_hz:.6g} Hz outside (0, f_s / 2)'
+            raise FrequencyError(msg)
+        return estimate
 
     def _predicted_frequency(self) -> float:
         """f^ extrapolated to the middle of the time until the next event [Hz]."""

@@ -115,6 +115,7 @@ class SupervisorNode(Node):
         size = self.supervisor.history_length
         self._x_p = np.zeros(size)
         self._x_a = np.zeros(size)
+        self._force = np.zeros(size)  #: the excitation channel (tracking.reference)
         self._size = size
         self._newest = -1
         self._next_event = self.supervisor.next_event_sample
@@ -169,11 +170,12 @@ class SupervisorNode(Node):
             # gap, as the controller does, and take an event that falls in it.
             last = self._newest % self._size
             x_p, x_a = float(self._x_p[last]), float(self._x_a[last])
+            force = float(self._force[last])
             for missing in range(self._newest + 1, sample):
-                self._store(missing, x_p, x_a)
+                self._store(missing, x_p, x_a, force)
                 if missing == self._next_event:
                     self._decide(missing)
-        self._store(sample, msg.x_p, msg.x_a)
+        self._store(sample, msg.x_p, msg.x_a, msg.excitation)
         if sample == self._next_event:
             self._decide(sample)
 
@@ -195,17 +197,19 @@ class SupervisorNode(Node):
             -1, State.HOLDING, reason, AdaptationStatus, k_hat=self.supervisor.k_hat,
             c_hat=self.supervisor.c_hat, frequency_hz=self.supervisor.frequency_hz))
 
-    def _store(self, sample: int, x_p: float, x_a: float) -> None:
+    def _store(self, sample: int, x_p: float, x_a: float, force: float) -> None:
         index = sample % self._size
         self._x_p[index] = x_p
         self._x_a[index] = x_a
+        self._force[index] = force
         self._newest = sample
 
     def _decide(self, sample: int) -> None:
         count = min(self._size, sample + 1)
         order = np.arange(sample + 1 - count, sample + 1) % self._size
         warned = len(self.supervisor.warnings)
-        decision = self.supervisor.on_event(sample, self._x_p[order], self._x_a[order])
+        decision = self.supervisor.on_event(sample, self._x_p[order], self._x_a[order],
+                                            self._force[order])
         for warning in self.supervisor.warnings[warned:]:
             self.get_logger().warning(warning)
         self._next_event = decision.next_event_sample

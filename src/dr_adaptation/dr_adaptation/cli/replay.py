@@ -128,7 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         notes.append(f'samples are contiguous only up to {usable - 1}; the replay stops there')
     if usable == 0:
         fail(f'{run.path}: the samples do not start at sample 0; nothing to replay')
-    replayed = replay_decisions(scenario.supervisor, run.x_p[:usable], run.x_a[:usable])
+    replayed = replay_decisions(scenario.supervisor, run.x_p[:usable], run.x_a[:usable],
+                                run.excitation[:usable])
     starts = [i for i, s in enumerate(run.statuses) if int(s.event) == 3]
     recorded = run.decisions
     if len(starts) > 1:
