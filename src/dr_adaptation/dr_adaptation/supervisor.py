@@ -120,6 +120,9 @@ def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gai
 
 #: After this many steps undone in a row the supervisor takes no more steps (holds).
 MAX_REVERTS_IN_A_ROW = 2
+#: Tracking on the excitation: the newest quarter of the window and the whole window
+#: disagreeing by more than this many standard errors is a change of the excitation.
+CHANGE_SIGMAS = 5.0
 #: Tracking: the chirp fit (T1) takes every k-th sample of x_a, about this many a period.
 SAMPLES_PER_PERIOD = 16
 #: Tracking: the uncertainty of a point of (T3) from a recursive step, as a fraction of
@@ -375,23 +378,28 @@ class Supervisor:
         except FrequencyError as err:
             return f'frequency not tracked: {err}'
         limit = self.config.tracking.max_residual
-        if not estimate.residual <= limit and self._tracked_at is not None:
-            self.frequency_rate_hz_per_s = 0.0
-            why = (f'frequency held: the chirp fit leaves {estimate.residual:.3g} of the '
-                   f'amplitude (> {limit:g})')
-            if signal is xa or length <= short:
-                return why
-            # The excitation alone: a window it does not explain holds a change (a
-            # step). If the newest quarter is one chirp, the change is behind it: take
-            # the estimate from there, and grow the window from the change. (Not done
-            # on x_a, whose free response fits one chirp over a short window as well.)
+        explained = estimate.residual <= limit
+        if signal is not xa and self._tracked_at is not None and length > short:
+            # The excitation alone: if the newest quarter disagrees with the whole
+            # window (beyond CHANGE_SIGMAS standard errors, or the window is not one
+            # chirp), the excitation changed within the window (a step, or the corner
+            # of a ramp): take the estimate from the quarter and grow the window from
+            # the change. (Not done on x_a: its free response fits one chirp over a
+            # short window as well.)
             try:
-                estimate = self._chirp(signal[-short:], None)
+                newest = self._chirp(signal[-short:], guess)
             except FrequencyError:
-                return why
-            if not estimate.residual <= limit:
-                return why
-            self._changed_at = sample + 1 - short
+                newest = None
+            if newest is not None and newest.residual <= limit:
+                spread = math.hypot(newest.std_error_hz, estimate.std_error_hz)
+                if (not explained or abs(newest.frequency_hz - estimate.frequency_hz)
+                        > CHANGE_SIGMAS * spread):
+                    estimate, explained = newest, True
+                    self._changed_at = sample + 1 - short
+        if not explained and self._tracked_at is not None:
+            self.frequency_rate_hz_per_s = 0.0
+            return (f'frequency held: the chirp fit leaves {estimate.residual:.3g} of the '
+                    f'amplitude (> {limit:g})')
         self._tracked_at = (sample, estimate.frequency_hz)
         self.frequency_hz = estimate.frequency_hz
         self.frequency_std_hz = estimate.std_error_hz
