@@ -79,18 +79,24 @@ def _recovery(x_p: np.ndarray, fs: float, after: float, bound: float) -> float:
 
 def drift(rates: list[float]) -> dict[str, list[float]]:
     print('\n(a) drift after convergence: ramp from 7.5 Hz at 30 s to the end at 50 s')
-    print(f'{"rate [Hz/s]":>12} {"span [Hz]":>9} | ' + ' | '.join(
+    print('  tail: RMS(x_p) over the last 10 s; passive: before the switch-on (7.5 Hz);')
+    print('  passive tail: the same profile with the DR never on (the structure alone)')
+    print(f'{"rate [Hz/s]":>12} {"span [Hz]":>9} {"passive tail":>13} | ' + ' | '.join(
         f'{m + ": tail/passive":>20}' for m in MODES))
     tails: dict[str, list[float]] = {m: [] for m in MODES}
     for rate in rates:
         end = 7.5 + rate * (50.0 - START)
+        alone, _, _ = _run([*_overrides('off', [START, 50.0], [7.5, end], 50.0),
+                            'adaptation_supervisor.schedule.dr_on_time=1000.0',
+                            'adaptation_supervisor.schedule.correction_start_time=1000.0'])
+        structure = alone['rms']['tail'] / alone['rms']['passive']
         row = []
         for mode in MODES:
             summary, _, _ = _run(_overrides(mode, [START, 50.0], [7.5, end], 50.0))
             ratio = summary['rms']['tail'] / summary['rms']['passive']
             tails[mode].append(ratio)
             row.append(f'{100 * ratio:19.3f}%')
-        print(f'{rate:12.3f} {end - 7.5:9.3f} | ' + ' | '.join(row))
+        print(f'{rate:12.3f} {end - 7.5:9.3f} {100 * structure:12.1f}% | ' + ' | '.join(row))
     return tails
 
 

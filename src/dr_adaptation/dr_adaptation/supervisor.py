@@ -426,6 +426,19 @@ class Supervisor:
             raise FrequencyError(msg)
         return estimate
 
+    def _frequency_moves(self) -> bool:
+        """Tracking, and f^ moves by more than the retune tolerance over two periods.
+
+        Otherwise the forced response repeats from cycle to cycle (no retune within
+        the span (30) compares) and the paper's check applies as it is; the block fit of
+        the free part is blind to a transient close to f^ (a beat), which (30) sees.
+        """
+        if not self._tracking or not math.isfinite(self.frequency_rate_hz_per_s):
+            return False
+        span = 2.0 / self.frequency_hz
+        return (abs(self.frequency_rate_hz_per_s) * span
+                > self.config.tracking.retune_tolerance * self.frequency_hz)
+
     def _predicted_frequency(self) -> float:
         """f^ extrapolated to the middle of the time until the next event [Hz]."""
         rate = self.frequency_rate_hz_per_s
@@ -653,9 +666,10 @@ class Supervisor:
                    if thresholds.steady_state_measure is SteadyStateMeasure.HARMONIC
                    else cycle_mismatch)
         what = f'{thresholds.steady_state_measure.value} cycle mismatch'
-        if self._tracking:
-            # Tracking: the pair follows f^, so x_p's cycles differ by the slow change of
-            # the forced residual. What (22) needs is that the window's free part is small.
+        if self._frequency_moves():
+            # Tracking while f^ moves: the pair follows it, so x_p's cycles differ by the
+            # change of the forced residual, and (30)'s comparison of cycles does not
+            # hold. What (22) needs is that the window's free part is small.
             mismatch, what = free_part(xp[-self._window_samples():], self.sample_rate_hz,
                                        self.frequency_hz), 'free part of x_p'
         else:
