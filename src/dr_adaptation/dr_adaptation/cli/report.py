@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from dr_plant_sim.excitation import instantaneous_frequency_hz
 
 from ..bag import SCENARIO_FILE, BagError, BagRun, contiguous_samples, read_run
 from .common import fail, output_dir, write_json
@@ -64,7 +65,10 @@ def reduction_table(summary: dict[str, Any]) -> dict[str, Any]:
         return next((i for i, value in enumerate(levels['after_step'], start=1)
                      if value <= fraction * nominal), None)
 
-    return {'rows': rows, 'steps_to_90pct': steps_to(0.1), 'steps_to_99pct': steps_to(0.01)}
+    # The last 10 s (rms.tail) beside the rows: the level a drifting run ends at.
+    tail = row('last 10 s', levels['tail']) if 'tail' in levels else None
+    return {'rows': rows, 'tail': tail, 'steps_to_90pct': steps_to(0.1),
+            'steps_to_99pct': steps_to(0.01)}
 
 
 def _fmt(value: Any, spec: str) -> str:
@@ -103,7 +107,7 @@ def markdown(labels: Sequence[str], tables: Sequence[dict[str, Any]],
                   '(relative to the nominal DR).', '',
                   '| | RMS(x_p) [m] | vs nominal DR [%] | [dB] | vs passive [%] | [dB] |',
                   '|---|---|---|---|---|---|']
-        for row in table['rows']:
+        for row in [*table['rows'], *([table['tail']] if table.get('tail') else [])]:
             lines.append(f'| {row["label"]} | {_fmt(row["rms"], ".4e")} | '
                          f'{_fmt(row["reduction_vs_nominal_pct"], ".2f")} | '
                          f'{_fmt(row["reduction_vs_nominal_db"], ".2f")} | '
@@ -200,7 +204,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         summaries.append(summary)
         tables.append(table)
         window = summary_window(run.sample_rate_hz, summary['frequency_hz'])
-        plot_runs.append(PlotRun(label, run.time[:count], x_p, x_a, decisions, window))
+        # The true excitation frequency, from the scenario the bag was recorded with.
+        truth = instantaneous_frequency_hz(run.scenario.plant.excitation, run.time[:count])
+        plot_runs.append(PlotRun(label, run.time[:count], x_p, x_a, decisions, window, truth))
         pairs.append(pair_history(run, count))
     document: dict[str, Any] = summaries[0] if len(runs) == 1 else {'runs': summaries}
     write_json(out / 'summary.json', document)
@@ -224,7 +230,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               f'({_fmt(rows[-1]["reduction_vs_nominal_pct"], ".1f")} %, '
               f'{_fmt(rows[-1]["reduction_vs_nominal_db"], ".1f")} dB vs the nominal DR); '
               f'steps to 90 %: {_fmt(table["steps_to_90pct"], "d")}, '
-              f'to 99 %: {_fmt(table["steps_to_99pct"], "d")}')
+              f'to 99 %: {_fmt(table["steps_to_99pct"], "d")}'
+              + (f'; last 10 s {_fmt(table["tail"]["rms"], ".3e")} m' if table.get('tail')
+                 else ''))
     for path in written:
         print(f'wrote {path}')
     return 0
