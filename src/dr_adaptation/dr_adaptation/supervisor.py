@@ -127,6 +127,9 @@ STEP_UNCERTAINTY = 0.3
 #: Tracking: the smallest uncertainty of a point of (T3), relative to |Z_i| (the
 #: resolution of one window's G^ (22)).
 POINT_RESOLUTION = 1e-4
+#: Reports of missed commands kept (note_missed_commands); the gate needs those that
+#: overlap one window, and the oldest are dropped as the windows move on.
+MISSED_REPORTS_KEPT = 1024
 _new_decision = tuple.__new__
 
 
@@ -185,6 +188,9 @@ class Supervisor:
         self._passive_peak = 0.0
         #: First correction event that waited for a growing free response (this pair).
         self._growing_since: int | None = None
+        #: (first sample, last sample, commands missed) as the rig reported them, oldest
+        #: first (note_missed_commands); empty offline, where nothing is missed.
+        self._missed_reports: deque[tuple[int, int, int]] = deque(maxlen=MISSED_REPORTS_KEPT)
         tracking = config.tracking
         #: Tracking: f^ and its rate from x_a at every event, the pair retuned (T1)-(T3).
         self._tracking = tracking.mode is TrackingMode.TRACK
@@ -628,6 +634,15 @@ class Supervisor:
                 self._correction_sample = sample + self._interval_samples()  # (29), this pair
             return self._finish(sample, kind, State.REVERTED, reason, rms_p=rms_p, rms_a=rms_a,
                                 changed=True)
+        missed = self._missed_commands_in_window(sample) if self._missed_reports else None
+        if missed is not None:
+            # Too many commands missed in the window: no step from it, and the step in
+            # force is kept only on a clean window (undoing it goes back to a pair that
+            # held, so that is judged on any window, above). Look again one period later.
+            self._undo, self._undo_model = undo, undo_model
+            self._correction_sample = sample + max(1, round(period))
+            return self._finish(sample, kind, State.WAITING_STEADY_STATE, missed, rms_p=rms_p,
+                                rms_a=rms_a)
         if undo is not None:
             self._reverts_in_a_row = 0  # the step is kept
         if self._steps_done:
@@ -713,6 +728,68 @@ class Supervisor:
         self._correction_sample = sample + self._interval_samples()
         return self._finish(sample, kind, State.CORRECTING, reason, rms_p=rms_p, rms_a=rms_a,
                             g_measured=g_measured, dk=result.dk, dc=result.dc, changed=True)
+
+    def note_missed_commands(self, first_sample: int, last_sample: int, missed: int) -> None:
+        """Note that the rig missed ``missed`` commands over ``first_sample``-``last_sample``.
+
+        The range includes both ends. A missed command is one the target did not have
+        in time, so it held the last one (the bridge's ``target_missed_samples``,
+        samples flagged COMMAND_MISSED). The reports come in order, each after the one
+        before (a driver reports what it learns between events); a correction attempt
+        whose window of (22) the reports put above ``safety.max_missed_fraction`` takes
+        no step (state WAITING_STEADY_STATE, tried again one period later). A decision
+        depends only on the reports noted before its event, so a replay that notes them
+        in the same order decides the same. Without reports (offline) nothing changes.
+
+        Raises
+        ------
+        ValueError
+            If the range is empty, overlaps the previous report, or ``missed`` is not
+            between 0 and its length.
+        """
+        first, last, count = int(first_sample), int(last_sample), int(missed)
+        previous = self._missed_reports[-1][1] if self._missed_reports else -1
+        if not (0 <= first <= last and first > previous and 0 <= count <= last - first + 1):
+            msg = (f'missed commands: {count} of samples {first}-{last} (after a report up to '
+                   f'sample {previous}): need 0 <= first <= last after it and 0 <= missed <= '
+                   'last - first + 1')
+            raise ValueError(msg)
+        self._missed_reports.append((first, last, count))
+
+    def _missed_commands_in_window(self, sample: int) -> str | None:
+        """Why the window of (22) ending at ``sample`` is not used, or None if it may be.
+
+        The commands missed in the window are estimated from the reports: each report's
+        misses spread evenly over its range (a report does not say where they fell), the
+        share of the range inside the window counted, and the samples of the window no
+        report covers yet (reports lag the data) missed at the newest report's rate.
+        Above ``safety.max_missed_fraction`` of the window the step is not taken, and
+        neither when the newest report ends more than its own length before the window.
+        """
+        reports = self._missed_reports
+        length = min(self._window_samples(), sample + 1)
+        start = sample - length + 1
+        while len(reports) > 1 and reports[0][1] < start:  # later windows start later
+            reports.popleft()
+        newest_first, newest_last, newest_missed = reports[-1]
+        newest_length = newest_last - newest_first + 1
+        if newest_last + newest_length < start:
+            return (f'missed commands not reported for the window (samples {start}-{sample}; '
+                    f'the last report ends at sample {newest_last}): no step from it')
+        missed, covered = 0.0, 0
+        for first, last, count in reports:
+            inside = min(last, sample) - max(first, start) + 1
+            if inside > 0:
+                missed += count * inside / (last - first + 1)
+                covered += inside
+        missed += (length - covered) * newest_missed / newest_length
+        bound = self.config.safety.max_missed_fraction
+        if not missed > bound * length:
+            return None
+        return (f'{missed:.4g} of the {length} commands of the window (samples {start}-'
+                f'{sample}) missed, {100.0 * missed / length:.3g} % by the reports up to sample '
+                f'{newest_last}, above safety.max_missed_fraction {100.0 * bound:.3g} %: no '
+                'step from it')
 
     def _moved_since_step(self) -> float | None:
         """How far f^ moved since the step in force was measured [Hz], if beyond a band.

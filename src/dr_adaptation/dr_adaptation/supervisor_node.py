@@ -21,6 +21,11 @@ at the samples it asks for, and:
   set``, no ``pair_from_sample``) pauses adaptation, reported as MANUAL, while the
   safety routine judges that pair; ``~/resume`` (``std_srvs/srv/Trigger``) sets the
   supervisor's own pair again and goes on with the corrections;
+* feeds the supervisor the rig's missed commands: from each ``diagnostics``
+  (``diagnostic_msgs/DiagnosticArray``) of ``hardware_bridge``, the samples since the
+  last one (``newest_sample``) and the commands the target missed over them (the
+  change of ``target_missed_samples``), so no correction step is computed from a
+  window with too many (``safety.max_missed_fraction``);
 * serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
   of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
   time (29), so a user can check a pair before setting it.
@@ -35,6 +40,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from dr_controller.node_runtime import run, wall_timer
 from dr_controller.ros_parameters import declare_model, model_defaults
 from dr_controller.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
@@ -43,7 +49,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
-from rclpy.qos import qos_profile_parameter_events
+from rclpy.qos import QoSProfile, qos_profile_parameter_events
 from std_srvs.srv import Trigger
 
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
@@ -73,6 +79,10 @@ def format_decision(decision: Decision) -> str:
                  f'g = {decision.gain:.6g} N/m, tau = {decision.delay * 1e3:.6g} ms, '
                  f'RMS(x_p) = {decision.rms_x_p:.3g} m')
     return text
+
+
+#: hardware_bridge's diagnostics (relative: the bridge of this node's namespace).
+DIAGNOSTICS = 'diagnostics'
 
 
 #: How many recent decisions :attr:`SupervisorNode.decisions` keeps (hours of them).
@@ -109,6 +119,10 @@ class SupervisorNode(Node):
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
                                  qos_profile_parameter_events)
         self.create_service(Trigger, '~/resume', self._resume)
+        #: (newest_sample, target_missed_samples) of the bridge's last diagnostics.
+        self._missed_mark: tuple[int, int] | None = None
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics,
+                                 QoSProfile(depth=10))
 
     def _start(self, reason: str = 'supervisor started') -> None:
         self.supervisor = Supervisor(self.config)
@@ -213,6 +227,34 @@ class SupervisorNode(Node):
         # (a lockstep controller takes its horizon from the newest status).
         self._queue.append(decision)
         self._send_next()
+
+    def _on_diagnostics(self, array: DiagnosticArray) -> None:
+        """Note the commands the rig missed since the bridge's previous diagnostics."""
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                newest = int(values['newest_sample'])
+                missed = int(values['target_missed_samples'])
+            except (KeyError, ValueError):
+                continue  # not a hardware_bridge status
+            mark = self._missed_mark
+            if mark is not None and newest < mark[0]:
+                mark = None  # the bridge started over: its counters too
+            if mark is None:
+                self._missed_mark = (newest, missed)
+                if newest >= 0:  # the counts so far, over the samples so far
+                    self._note_missed(0, newest, missed)
+                return
+            self._missed_mark = (newest, missed)
+            if newest > mark[0]:
+                self._note_missed(mark[0] + 1, newest, missed - mark[1])
+            return
+
+    def _note_missed(self, first: int, last: int, missed: int) -> None:
+        try:
+            self.supervisor.note_missed_commands(first, last, missed)
+        except ValueError as err:
+            self.get_logger().warning(f'diagnostics of the rig not used: {err}')
 
     # ---------------------------------------------------------------- manual control
     def _on_parameter_event(self, event: ParameterEvent) -> None:
