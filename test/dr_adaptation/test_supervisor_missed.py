@@ -21,11 +21,11 @@ def corrections(decisions):
     return [d for d in decisions if d.kind is EventKind.CORRECTION]
 
 
-@pytest.mark.parametrize(('missed', 'taken'), [(0, True), (10, True), (20, True), (21, False),
+@pytest.mark.parametrize(('missed', 'taken'), [(0, True), (20, True), (50, True), (51, False),
                                                (400, False)])
 def test_a_window_with_more_than_the_bound_missed_takes_no_step(missed, taken):
     # A report of 1000 samples that holds the window's 375: spread evenly, 0.375 of its
-    # misses fall in the window; the bound, 2 % of 375 = 7.5, is passed above 20.
+    # misses fall in the window; the bound, 5 % of 375 = 18.75, is passed above 50.
     sup = Supervisor(config())
     drive(sup, 13_999)
     sup.note_missed_commands(0, 13_999, 0)
@@ -39,7 +39,7 @@ def test_a_window_with_more_than_the_bound_missed_takes_no_step(missed, taken):
         assert first.state is State.WAITING_STEADY_STATE and not first.pair_changed
         assert first.step == 0 and sup.k_hat == 780.0 + 45.0
         assert f'{missed * 0.375:.4g} of the 375 commands of the window' in first.reason
-        assert 'safety.max_missed_fraction 2 %' in first.reason
+        assert 'safety.max_missed_fraction 5 %' in first.reason
         assert first.next_event_sample == FIRST + 125  # one period later
 
 
@@ -75,10 +75,10 @@ def test_reports_that_lag_the_data_stand_in_for_the_samples_not_reported_yet():
     # stands for the window; far behind, the window is not used at all.
     sup = Supervisor(config())
     drive(sup, 13_999)
-    sup.note_missed_commands(0, 13_999, 400)  # 2.9 %, ending 626 samples before the window
+    sup.note_missed_commands(0, 13_999, 1000)  # 7.1 %, ending 626 samples before the window
     first = corrections(drive(sup, FIRST))[0]
     assert first.state is State.WAITING_STEADY_STATE
-    assert '2.86 % by the reports up to sample 13999' in first.reason
+    assert '7.14 % by the reports up to sample 13999' in first.reason
     sup = Supervisor(config())
     drive(sup, 13_999)
     sup.note_missed_commands(0, 999, 0)

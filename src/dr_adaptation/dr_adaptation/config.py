@@ -178,10 +178,11 @@ class SafetyConfig(Frozen):
     #: No correction step from a window in which the rig reported more than this
     #: fraction of the commands missed (the target held the last one); 1 = never refused.
     #: A fraction f held one sample each delays the force by f T on average, a phase
-    #: error of f w T (1e-3 rad at 2 % and w T = 0.05, 7.5 Hz at 1 kHz), a tenth of the
-    #: 1e-2 of a DR that leaves 1 % of the passive response; a burst of n held samples
-    #: weighs (n + 1) / 2 times more. Reports spread their misses evenly over their range.
-    max_missed_fraction: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.02
+    #: error f w T: 2.4e-3 rad at 5 % and w T = 0.047 (7.5 Hz at 1 kHz), a sixth of the
+    #: relative residual at which (32) holds on the emulated rig (3e-6 of 2.2e-4 m); a
+    #: burst of n held samples weighs (n + 1) / 2 times more. Scale it with 1 / (w T).
+    #: Reports spread their misses evenly over their range.
+    max_missed_fraction: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)] = 0.05
 
 
 class DetectionConfig(Frozen):
