@@ -115,7 +115,7 @@ def test_a_step_is_kept_only_on_a_clean_window_and_undone_on_any():
     coupling = (800.0, 1.5)  # step 1 not exact: a step 2 to take
     drive(sup, 14_999, coupling=coupling)
     sup.note_missed_commands(0, 18_999, 0)
-    sup.note_missed_commands(19_000, 19_999, 100)
+    sup.note_missed_commands(19_000, 19_999, 1000)  # a second with every command missed
     sup.note_missed_commands(20_000, 30_000, 0)
     later = corrections(drive(sup, 20_500, amplitude_p=lambda s, k, c: 1e-4,
                               coupling=coupling))
