@@ -21,6 +21,11 @@ at the samples it asks for, and:
   set``, no ``pair_from_sample``) pauses adaptation, reported as MANUAL, while the
   safety routine judges that pair; ``~/resume`` (``std_srvs/srv/Trigger``) sets the
   supervisor's own pair again and goes on with the corrections;
+* feeds the supervisor the rig's missed commands: from each ``diagnostics``
+  (``diagnostic_msgs/DiagnosticArray``) of ``hardware_bridge``, the samples since the
+  last one (``newest_sample``) and the commands the target missed over them (the
+  change of ``target_missed_samples``), so no correction step is computed from a
+  window with too many (``safety.max_missed_fraction``);
 * serves ``~/evaluate_pair`` (``dr_interfaces/srv/EvaluatePair``): the rightmost roots
   of (5) on the nominal plant for a candidate pair, its spectral abscissa and settling
   time (29), so a user can check a pair before setting it.
@@ -35,9 +40,17 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from dr_common.ros.node_runtime import run, wall_timer
 from dr_common.ros.parameters import declare_model, model_defaults
-from dr_common.ros.topics import ADAPTATION_STATUS, DISPLACEMENTS, LOOP_QOS, STATUS_QOS
+from dr_common.ros.topics import (
+    ADAPTATION_STATUS,
+    DIAGNOSTICS,
+    DIAGNOSTICS_QOS,
+    DISPLACEMENTS,
+    LOOP_QOS,
+    STATUS_QOS,
+)
 from dr_common.wire import decode_displacement
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
@@ -109,6 +122,11 @@ class SupervisorNode(Node):
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
                                  qos_profile_parameter_events)
         self.create_service(Trigger, '~/resume', self._resume)
+        #: (newest_sample, target_missed_samples) of the bridge's last diagnostics.
+        self._missed_mark: tuple[int, int] | None = None
+        # hardware_bridge's diagnostics (relative: the bridge of this node's namespace).
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
 
     def _start(self, reason: str = 'supervisor started') -> None:
         self.supervisor = Supervisor(self.config)
@@ -217,6 +235,34 @@ class SupervisorNode(Node):
         # (a lockstep controller takes its horizon from the newest status).
         self._queue.append(decision)
         self._send_next()
+
+    def _on_diagnostics(self, array: DiagnosticArray) -> None:
+        """Note the commands the rig missed since the bridge's previous diagnostics."""
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                newest = int(values['newest_sample'])
+                missed = int(values['target_missed_samples'])
+            except (KeyError, ValueError):
+                continue  # not a hardware_bridge status
+            mark = self._missed_mark
+            if mark is not None and newest < mark[0]:
+                mark = None  # the bridge started over: its counters too
+            if mark is None:
+                self._missed_mark = (newest, missed)
+                if newest >= 0:  # the counts so far, over the samples so far
+                    self._note_missed(0, newest, missed)
+                return
+            self._missed_mark = (newest, missed)
+            if newest > mark[0]:
+                self._note_missed(mark[0] + 1, newest, missed - mark[1])
+            return
+
+    def _note_missed(self, first: int, last: int, missed: int) -> None:
+        try:
+            self.supervisor.note_missed_commands(first, last, missed)
+        except ValueError as err:
+            self.get_logger().warning(f'diagnostics of the rig not used: {err}')
 
     # ---------------------------------------------------------------- manual control
     def _on_parameter_event(self, event: ParameterEvent) -> None:
