@@ -330,7 +330,10 @@ class Supervisor:
         self._free_assessment = None
         if self._free is not None and self.gain != 0 and self.enabled:
             self._free.update(sample, xp)
-            assessment = self._free.assess(self._monitor_spacing() / self.sample_rate_hz)
+            # The amplitude bound looks one data window ahead (the paper's monitoring
+            # cadence) even when tracking looks at the data every period.
+            horizon = max(self._monitor_spacing(), self._window_samples())
+            assessment = self._free.assess(horizon / self.sample_rate_hz)
             self._free_assessment = assessment
             if assessment.diverging:
                 return self._diverging(sample, assessment.reason, xp, xa)
