@@ -226,6 +226,9 @@ class TrackingConfig(Frozen):
     mass_uncertainty: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = 0.1
     #: Prior standard deviation of the actuator's extra delay d in (T3) [s].
     delay_uncertainty: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.002
+    #: The DR is stopped when x_p's peak stays above this times the structure's own
+    #: (the passive peak carried to f^ by the nominal model) for a correction interval.
+    max_passive_ratio: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = 1.25
     #: One measured point of (T3) is kept per band of this relative width of f^.
     band: Annotated[float, Field(gt=0.0, le=0.5, allow_inf_nan=False)] = 0.002
 

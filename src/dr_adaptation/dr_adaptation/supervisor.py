@@ -24,11 +24,13 @@ from typing import NamedTuple
 
 import numpy as np
 from dr_plant_sim.config import AbsorberConfig, PrimaryConfig
+from dr_plant_sim.plant import PRIMARY_DOF, second_order_model
 from numpy.typing import ArrayLike
 
 from .config import (
     Branch,
     DivergenceTest,
+    NominalConfig,
     SteadyStateMeasure,
     Strategy,
     SupervisorConfig,
@@ -102,6 +104,16 @@ class Decision(NamedTuple):
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
+@functools.lru_cache(maxsize=4096)
+def passive_response(nominal: NominalConfig, frequency_hz: float) -> float:
+    """|X_p / F| of the nominal plant (1) with the DR off (u = 0) at f [m/N]."""
+    model = second_order_model(nominal.primary, nominal.absorber)
+    s = 2j * math.pi * frequency_hz
+    dynamic = model.stiffness + s * model.damping + s * s * model.mass
+    response = np.linalg.solve(dynamic, model.excitation_input.astype(complex))
+    return float(abs(response[PRIMARY_DOF]))
+
+
 @functools.lru_cache(maxsize=256)
 def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gain: float,
                            delay: float) -> float | None:
@@ -221,6 +233,10 @@ class Supervisor:
         self._tracked_at: tuple[int, float] | None = None
         #: First sample after a change of the excitation seen by the tracker.
         self._changed_at: int | None = None
+        #: First sample of a run of events with x_p above the amplification bound.
+        self._amplified_since: int | None = None
+        #: f^ at the switch-on, where the passive peak was measured [Hz].
+        self._switched_on_hz = math.nan
         #: The model and _tuned_at_hz before the event (refuse() restores them).
         self._before_tracking: tuple[PhasorModel | None, float] = (None, math.nan)
         #: The negative-gain family of (8) (tuning.branch; auto decides at the switch-on).
@@ -337,6 +353,10 @@ class Supervisor:
             self._free_assessment = assessment
             if assessment.diverging:
                 return self._diverging(sample, assessment.reason, xp, xa)
+        if self._tracking and self.gain != 0 and self.enabled:
+            amplifying = self._amplifying(sample, peak_p)
+            if amplifying is not None:
+                return self._diverging(sample, amplifying, xp, xa)
         if sample == self._dr_on_sample:
             return self._switch_on(sample, xp, xa)
         if sample == self._correction_sample:
@@ -435,6 +455,37 @@ class Supervisor:
             raise FrequencyError(msg)
         return estimate
 
+    def _amplifying(self, sample: int, peak_p: float) -> str | None:
+        """Why the tracked DR amplifies the structure's response, or None.
+
+        While f^ moves, the pair is tuned from the model (T3) away from the frequencies
+        it was measured at; a poor model leaves a pair that is stable but mistuned, whose
+        forced response can exceed what the structure alone would do. The structure
+        alone is the passive peak measured before the switch-on, carried to the current
+        f^ by the nominal model's passive response |X_p(f^)| / |X_p(f_on)|. A peak of
+        x_p above ``tracking.max_passive_ratio`` times that for a whole correction
+        interval T_c is no transient (by (29) those have decayed to settle_fraction in
+        T_c): the DR makes things worse than no DR.
+        """
+        if not (self._passive_peak > 0 and math.isfinite(self._switched_on_hz)):
+            return None
+        alone = self._passive_peak * (passive_response(self.config.nominal, self.frequency_hz)
+                                      / passive_response(self.config.nominal,
+                                                         self._switched_on_hz))
+        bound = self.config.tracking.max_passive_ratio * alone
+        if not peak_p > bound:
+            self._amplified_since = None
+            return None
+        if self._amplified_since is None:
+            self._amplified_since = sample
+        lasted = sample - self._amplified_since
+        if lasted < self._interval_samples():
+            return None
+        return (f'|x_p| {peak_p:.3g} m above {self.config.tracking.max_passive_ratio:g}x the '
+                f'{alone:.3g} m the structure alone would reach at {self.frequency_hz:.5g} Hz '
+                f'for {lasted / self.sample_rate_hz:.3g} s, a whole correction interval: '
+                'the tracked DR amplifies the response')
+
     def _frequency_moves(self) -> bool:
         """Tracking, and f^ moves by more than the retune tolerance over two periods.
 
@@ -523,6 +574,7 @@ class Supervisor:
         if predicted is not None:
             return self._safety_stop(sample, f'the nominal DR is not switched on: {predicted}')
         self.gain, self.delay = gain, delay
+        self._switched_on_hz = self.frequency_hz
         self._growth.clear()
         self._warn_interval()
         if self.config.safety.divergence_test is DivergenceTest.FREE_RESPONSE:
