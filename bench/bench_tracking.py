@@ -37,7 +37,9 @@ from pathlib import Path
 import numpy as np
 from dr_adaptation.runner import run_scenario
 from dr_adaptation.scenario import load_scenario
+from dr_adaptation.spectrum import coupled_spectrum
 from dr_adaptation.summary import experiment_summary
+from dr_adaptation.tuning import tuned_pair
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'paper_sim_drift.yaml'
 RATES = [0.001, 0.003, 0.01, 0.03, 0.05, 0.1, 0.2]
@@ -77,11 +79,25 @@ def _recovery(x_p: np.ndarray, fs: float, after: float, bound: float) -> float:
     return math.inf if last == level.size - 1 else float(end_times[last + 1])
 
 
+def _desired_abscissa(frequency_hz: float) -> float:
+    """Rightmost root of (5) on the real plant for the desired pair (8) at f [1/s]."""
+    plant = load_scenario(CONFIG).plant
+    absorber = plant.absorber
+    pair = tuned_pair(absorber.mass, absorber.total_stiffness, absorber.total_damping,
+                      frequency_hz)
+    return float(coupled_spectrum(plant.primary, absorber, pair.gain,
+                                  pair.delay + 0.5 / plant.sample_rate_hz,
+                                  count=1).spectral_abscissa)
+
+
 def drift(rates: list[float]) -> dict[str, list[float]]:
     print('\n(a) drift after convergence: ramp from 7.5 Hz at 30 s to the end at 50 s')
     print('  tail: RMS(x_p) over the last 10 s; passive: before the switch-on (7.5 Hz);')
-    print('  passive tail: the same profile with the DR never on (the structure alone)')
-    print(f'{"rate [Hz/s]":>12} {"span [Hz]":>9} {"passive tail":>13} | ' + ' | '.join(
+    print('  passive tail: the same profile with the DR never on (the structure alone);')
+    print('  sigma: the rightmost root of (5) on the real plant for the desired pair (8) at')
+    print('  the end frequency, hold included: > 0 means no DR is stable there')
+    print(f'{"rate [Hz/s]":>12} {"span [Hz]":>9} {"sigma [1/s]":>11} {"passive tail":>13} | '
+          + ' | '.join(
         f'{m + ": tail/passive":>20}' for m in MODES))
     tails: dict[str, list[float]] = {m: [] for m in MODES}
     for rate in rates:
@@ -89,14 +105,17 @@ def drift(rates: list[float]) -> dict[str, list[float]]:
         alone, _, _ = _run([*_overrides('off', [START, 50.0], [7.5, end], 50.0),
                             'adaptation_supervisor.schedule.dr_on_time=1000.0',
                             'adaptation_supervisor.schedule.correction_start_time=1000.0'])
-        structure = alone['rms']['tail'] / alone['rms']['passive']
         row = []
+        passive = math.nan
         for mode in MODES:
             summary, _, _ = _run(_overrides(mode, [START, 50.0], [7.5, end], 50.0))
-            ratio = summary['rms']['tail'] / summary['rms']['passive']
+            passive = summary['rms']['passive']  # the same samples before the switch-on
+            ratio = summary['rms']['tail'] / passive
             tails[mode].append(ratio)
             row.append(f'{100 * ratio:19.3f}%')
-        print(f'{rate:12.3f} {end - 7.5:9.3f} {100 * structure:12.1f}% | ' + ' | '.join(row))
+        structure = alone['rms']['tail'] / passive
+        print(f'{rate:12.3f} {end - 7.5:9.3f} {_desired_abscissa(end):11.3f} '
+              f'{100 * structure:12.1f}% | ' + ' | '.join(row))
     return tails
 
 

@@ -999,6 +999,12 @@ class Supervisor:
         undo = self._undo
         if undo is None:
             return self._safety_stop(sample, why)
+        moved = self._moved_since_step()
+        if moved is not None:
+            # Tracking, and f^ moved since the step: the pair before it held at another
+            # frequency, so going back to its model is no known-good pair here.
+            return self._safety_stop(sample, f'{why} (f^ moved {moved * 1e3:.3g} mHz since '
+                                     'the step in force: no pair known to hold here)')
         # The pair before the step held without diverging: go back to it, take no more.
         self._undo = None
         self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
