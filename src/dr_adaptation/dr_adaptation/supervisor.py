@@ -104,6 +104,8 @@ class Decision(NamedTuple):
 
 
 NAN_COMPLEX = complex(math.nan, math.nan)
+
+
 @functools.lru_cache(maxsize=4096)
 def passive_response(nominal: NominalConfig, frequency_hz: float) -> float:
     """|X_p / F| of the nominal plant (1) with the DR off (u = 0) at f [m/N]."""
@@ -380,9 +382,9 @@ class Supervisor:
         after a pair change, or a step of the excitation inside the window). f^ is then
         held, its rate taken as 0, until a window is explained again: a rate fitted
         across a change is not one to extrapolate (seen carrying f^ 35 mHz off within
-        3 s after a step). (A shorter
-        window would see a step sooner, but it cannot tell a step from the free response
-        of a nearby root: both fit one chirp over a second.)
+        3 s after a step). On the excitation channel a change is also looked for in the
+        newest quarter of the window (see below); on x_a it is not, since the free
+        response of a nearby root fits one chirp over a short window as well as a step.
         """
         if xa.size < self._tracking_samples:
             return 'frequency not tracked yet: the first window is not full'
