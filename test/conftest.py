@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 
@@ -69,3 +70,23 @@ def _session_domain() -> int:
             os.environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
         else:
             os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = previous
+
+
+@pytest.fixture
+def closing() -> Iterator[Callable[[Any], Any]]:
+    """Register test objects (node harnesses, loops, graphs) to be closed at teardown.
+
+    ``closing(item)`` returns ``item``; every registered item's ``close()`` is called
+    after the test, in the order they were made, whether the test passed or not.
+    """
+    made: list[Any] = []
+
+    def register(item: Any) -> Any:
+        made.append(item)
+        return item
+
+    try:
+        yield register
+    finally:
+        for item in made:
+            item.close()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cmath
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -141,18 +141,12 @@ class Graph:
 
 
 @pytest.fixture
-def graph() -> Iterator[Callable[..., Graph]]:
-    made: list[Graph] = []
-
+def graph(closing: Callable[[Any], Any]) -> Callable[..., Graph]:
     def make(args: list[str] | None = None) -> Graph:
-        made.append(Graph(args))
-        return made[-1]
+        made: Graph = closing(Graph(args))
+        return made
 
-    try:
-        yield make
-    finally:
-        for item in made:
-            item.close()
+    return make
 
 
 @pytest.fixture(scope='module')

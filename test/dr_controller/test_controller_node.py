@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import pytest
@@ -166,18 +166,12 @@ class Harness:
 
 
 @pytest.fixture
-def harness() -> Iterator[Callable[..., Harness]]:
-    made: list[Harness] = []
-
+def harness(closing: Callable[[Any], Any]) -> Callable[..., Harness]:
     def make(**parameters: Any) -> Harness:
-        made.append(Harness(**parameters))
-        return made[-1]
+        made: Harness = closing(Harness(**parameters))
+        return made
 
-    try:
-        yield make
-    finally:
-        for item in made:
-            item.close()
+    return make
 
 
 def by_sample(commands: Sequence[ActuationCommand]) -> dict[int, list[ActuationCommand]]:

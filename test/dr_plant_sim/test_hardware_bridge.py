@@ -15,7 +15,7 @@ import importlib.util
 import os
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -156,18 +156,12 @@ class Harness:
 
 
 @pytest.fixture
-def harness() -> Iterator[Callable[..., Harness]]:
-    made: list[Harness] = []
-
+def harness(closing: Callable[[Any], Any]) -> Callable[..., Harness]:
     def make(**parameters: Any) -> Harness:
-        made.append(Harness(**parameters))
-        return made[-1]
+        made: Harness = closing(Harness(**parameters))
+        return made
 
-    try:
-        yield make
-    finally:
-        for item in made:
-            item.close()
+    return make
 
 
 def values_of(status: DiagnosticStatus) -> dict[str, str]:

@@ -14,7 +14,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -178,18 +178,12 @@ class Loop:
 
 
 @pytest.fixture
-def make_loop() -> Iterator[Callable[..., Loop]]:
-    made: list[Loop] = []
-
+def make_loop(closing: Callable[[Any], Any]) -> Callable[..., Loop]:
     def make(**kwargs: Any) -> Loop:
-        made.append(Loop(**kwargs))
-        return made[-1]
+        made: Loop = closing(Loop(**kwargs))
+        return made
 
-    try:
-        yield make
-    finally:
-        for item in made:
-            item.close()
+    return make
 
 
 def answers(packets: list[CommandPacket]) -> dict[int, CommandPacket]:

@@ -106,6 +106,30 @@ class Decision(NamedTuple):
 NAN_COMPLEX = complex(math.nan, math.nan)
 
 
+class UndoPoint(NamedTuple):
+    """What a step replaced, kept until the next steady window judges the step."""
+
+    k_hat: float  #: k^ before the step [N/m]
+    c_hat: float  #: c^ before the step [N s/m]
+    gain: float  #: g before the step [N/m]
+    delay: float  #: tau before the step [s]
+    rms_x_p: float  #: the steady RMS(x_p) the step was computed from [m]
+
+
+class Snapshot(NamedTuple):
+    """What :meth:`Supervisor.refuse` restores: the state before an event."""
+
+    gain: float  #: g [N/m]
+    delay: float  #: tau [s]
+    enabled: bool
+    k_hat: float  #: [N/m]
+    c_hat: float  #: [N s/m]
+    step: int  #: correction steps in force
+    taken: int  #: steps taken, undone ones included (what max_steps counts)
+    steps_done: bool  #: no step after the one in force
+    reverts_in_a_row: int
+
+
 @functools.lru_cache(maxsize=4096)
 def passive_response(nominal: NominalConfig, frequency_hz: float) -> float:
     """|X_p / F| of the nominal plant (1) with the DR off (u = 0) at f [m/N]."""
@@ -184,13 +208,13 @@ class Supervisor:
         self._growth: deque[float] = deque(maxlen=config.safety.growth_windows)
         #: (k_hat, c_hat, gain, delay, RMS(x_p) it was computed from) before the last step,
         #: until the next steady window shows whether the step shrank the residual.
-        self._undo: tuple[float, float, float, float, float] | None = None
-        self._reverted: tuple[float, float, float, float, float] | None = None
+        self._undo: UndoPoint | None = None
+        self._reverted: UndoPoint | None = None
         self._taken = 0  #: steps taken, undone ones included (what max_steps counts)
         self._steps_done = False  #: no step after the one in force (its check pending)
         self._reverts_in_a_row = 0
         #: (gain, delay, enabled, k_hat, c_hat, step, and the step counters) before the event.
-        self._before: tuple[float, float, bool, float, float, int, int, bool, int] | None = None
+        self._before: Snapshot | None = None
         #: The sample of the last resume after a manual override (refuse() undoes it).
         self._resumed_at: int | None = None
         self._detection_samples = max(8, round(config.detection.window * fs))
@@ -747,13 +771,15 @@ class Supervisor:
         undo_model, self._undo_model = self._undo_model, None
         growth = config.safety.revert_growth
         moved = self._moved_since_step()
-        if undo is not None and growth > 0 and rms_p > growth * undo[4] and moved is None:
+        if (undo is not None and growth > 0 and rms_p > growth * undo.rms_x_p
+                and moved is None):
             # The steady residual after the step is larger than the one it was computed
             # from: the step did not shrink |Dk|, |Dc| (19), e.g. a window disturbed in
             # a way (30) did not see. Back to the pair before it; a later step starts
             # again from fresh windows, unless this was the last step allowed or the
             # previous attempt was undone too.
-            self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+            self.k_hat, self.c_hat, self.gain, self.delay = (undo.k_hat, undo.c_hat, undo.gain,
+                                                             undo.delay)
             self._reverted_model, self._model = self._model, undo_model
             self.step -= 1
             self._growth.clear()
@@ -761,7 +787,7 @@ class Supervisor:
             self._reverted = undo
             self._reverts_in_a_row += 1
             reason = (f'step {self.step + 1} undone: RMS(x_p) {rms_p:.3g} m after it, '
-                      f'{rms_p / undo[4]:.3g}x the {undo[4]:.3g} m it was computed from '
+                      f'{rms_p / undo.rms_x_p:.3g}x the {undo.rms_x_p:.3g} m it was computed from '
                       f'(> {growth:g})')
             if self._steps_done or self._reverts_in_a_row >= MAX_REVERTS_IN_A_ROW:
                 self._correction_sample = None
@@ -848,7 +874,7 @@ class Supervisor:
             return self._finish(sample, kind, State.INOPERABLE, f'cannot retune: {err}',
                                 rms_p=rms_p, rms_a=rms_a, g_measured=g_measured,
                                 dk=result.dk, dc=result.dc)
-        self._undo = (*previous, self.gain, self.delay, rms_p)
+        self._undo = UndoPoint(*previous, self.gain, self.delay, rms_p)
         self._undo_model = previous_model
         self._step_hz = analysis_hz
         self.gain, self.delay = gain, delay
@@ -1009,7 +1035,8 @@ class Supervisor:
                                      'the step in force: no pair known to hold here)')
         # The pair before the step held without diverging: go back to it, take no more.
         self._undo = None
-        self.k_hat, self.c_hat, self.gain, self.delay = undo[:4]
+        self.k_hat, self.c_hat, self.gain, self.delay = (undo.k_hat, undo.c_hat, undo.gain,
+                                                         undo.delay)
         self._reverted_model, self._model = self._model, self._undo_model
         self._undo_model = None
         self.step -= 1
@@ -1094,12 +1121,11 @@ class Supervisor:
         monitor.set_passive_peak(self._passive_peak)
         return monitor
 
-    def _snapshot(self, enabled: bool | None = None) -> tuple[
-            float, float, bool, float, float, int, int, bool, int]:
+    def _snapshot(self, enabled: bool | None = None) -> Snapshot:
         """Return what :meth:`refuse` restores: the pair, the estimates, the step counts."""
-        return (self.gain, self.delay, self.enabled if enabled is None else enabled,
-                self.k_hat, self.c_hat, self.step, self._taken, self._steps_done,
-                self._reverts_in_a_row)
+        return Snapshot(self.gain, self.delay, self.enabled if enabled is None else enabled,
+                        self.k_hat, self.c_hat, self.step, self._taken, self._steps_done,
+                        self._reverts_in_a_row)
 
     def _watch_from(self, sample: int) -> None:
         """Watch the free response of a pair that some driver applies from ``sample + 1``."""
@@ -1140,7 +1166,8 @@ class Supervisor:
             raise ValueError(msg)
         if decision.sample == self._resumed_at:
             # A refused resume: still paused, with the pair set by hand.
-            self.gain, self.delay, self.enabled = self._before[:3]
+            before = self._before
+            self.gain, self.delay, self.enabled = before.gain, before.delay, before.enabled
             self._before = None
             self._correction_sample = None
             self.state = State.MANUAL
@@ -1156,8 +1183,11 @@ class Supervisor:
                 reason=f'{decision.reason}; NOT APPLIED ({why}): asked again at sample '
                 f'{self.next_event_sample}', enabled=True, pair_changed=False,
                 next_event_sample=self.next_event_sample)
-        (self.gain, self.delay, self.enabled, self.k_hat, self.c_hat,
-         self.step, self._taken, self._steps_done, self._reverts_in_a_row) = self._before
+        before = self._before
+        self.gain, self.delay, self.enabled = before.gain, before.delay, before.enabled
+        self.k_hat, self.c_hat, self.step = before.k_hat, before.c_hat, before.step
+        self._taken, self._steps_done = before.taken, before.steps_done
+        self._reverts_in_a_row = before.reverts_in_a_row
         self._before = None
         self._model, self._tuned_at_hz = self._before_tracking
         if decision.state is State.REVERTED:  # the step stays in force: check it again
