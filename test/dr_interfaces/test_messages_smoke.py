@@ -77,6 +77,8 @@ SPEC: dict[type, dict[str, str]] = {
         'rms_x_p': 'double',
         'rms_x_a': 'double',
         'frequency_hz': 'double',
+        'frequency_std_hz': 'double',
+        'frequency_rate_hz_per_s': 'double',
     },
     EvaluatePair.Request: {'gain': 'double', 'delay': 'double'},
     EvaluatePair.Response: {
