@@ -184,13 +184,13 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
     # The amplitude of x_a changes along a ramp; its slow change (terms t^i cos, t^i sin,
     # i = 1, 2, which a frequency fit cannot include: t sin is d/df of cos) is not
     # what the residual should count.
+    end = float(t[-1])  # the newest sample, from the window's centre [s]
     theta = 2.0 * math.pi * (frequency * t + 0.5 * rate * t * t)
-    tau = t / max(abs(end_time := float(t[-1])), 1e-300)
+    tau = t / max(end, 1e-300)
     drift = np.column_stack([tau * np.cos(theta), tau * np.sin(theta),
                              tau * tau * np.cos(theta), tau * tau * np.sin(theta)])
     left = x - fitted
     left = left - drift @ np.linalg.lstsq(drift, left, rcond=None)[0]
-    end = end_time
     var_end = covariance[3, 3] + end * end * covariance[4, 4] + 2.0 * end * covariance[3, 4]
     return ChirpEstimate(frequency + rate * end, rate, math.sqrt(max(float(var_end), 0.0)),
                          math.sqrt(max(float(covariance[4, 4]), 0.0)), amplitude,
