@@ -132,7 +132,10 @@ def test_the_core_is_what_the_lint_rule_checks_and_includes_the_tools() -> None:
                  'dr_adaptation.messages', 'dr_adaptation.cli.replay',
                  'dr_adaptation.cli.report', 'dr_adaptation.cli.export',
                  'dr_adaptation.cli.simulate', 'dr_adaptation.cli.design',
-                 'dr_adaptation.cli.study', 'dr_plant_sim.sampled', 'dr_controller.delay_law'):
+                 'dr_adaptation.cli.study', 'dr_plant_sim.sampled', 'dr_controller.delay_law',
+                 'dr_adaptation.recording.errors', 'dr_adaptation.recording.typestore',
+                 'dr_adaptation.recording.provenance', 'dr_adaptation.recording.writer',
+                 'dr_adaptation.recording.records', 'dr_adaptation.recording.reader'):
         assert name in modules
     for name in ('dr_common.ros.topics', 'dr_controller.controller_node',
                  'dr_adaptation.monitor', 'dr_adaptation.experiment'):

@@ -74,7 +74,8 @@ def record_from_bag(bag: Path, n_samples: int) -> RunRecord | None:
 
     Every sample 0 .. n - 1 with its command, and the decisions, from the bag alone.
     """
-    from .bag import BagError, read_run
+    from .recording.errors import BagError
+    from .recording.reader import read_run
 
     try:
         run = read_run(bag)

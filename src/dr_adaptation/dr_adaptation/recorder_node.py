@@ -4,7 +4,7 @@ Subscribes, as serialized messages (``raw=True``: no deserialization), to
 ``displacements``, ``actuation``, ``adaptation_status``, ``/clock`` and
 ``/parameter_events`` (all nodes' parameter events, unfiltered: the controller's pair
 changes are among them), with the QoS of :mod:`dr_common.ros.topics`, and writes them
-with :class:`dr_adaptation.bag.BagWriter`.
+with :class:`dr_adaptation.recording.writer.BagWriter`.
 
 Bag time of each message: its header stamp (sim time in lockstep), ``Clock.clock`` for
 ``/clock``; parameter events and unstamped messages get the newest such time received
@@ -69,7 +69,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 
-from .bag import TOPICS, BagError, BagWriter, leading_time_ns, software_version, write_provenance
+from .recording.errors import BagError
+from .recording.provenance import software_version, write_provenance
+from .recording.typestore import TOPICS, leading_time_ns
+from .recording.writer import BagWriter
 
 PARAMETER_EVENTS = '/parameter_events'
 DIAGNOSTICS = 'diagnostics'  #: as hardware_bridge publishes it

@@ -3,11 +3,12 @@
 For MATLAB (``readtable``) and pandas users. Each topic of the bag becomes
 ``DIR/<topic>.csv`` (``/displacements`` -> ``displacements.csv``) with the columns
 ``sample`` (if the message has one), ``time`` (bag time [s]: the header stamp, see
-:mod:`dr_adaptation.bag`), ``timestamp_ns`` (the same, integer nanoseconds), then every
-field, nested names joined with dots (``header.stamp.sec``). Floats are written with
-all their digits (they read back bit for bit), NaN as ``NaN``, booleans as 1 / 0;
-arrays and sequences of messages (parameter events) as JSON text. ``--format parquet``
-writes ``<topic>.parquet`` instead, if pyarrow is installed (it is not a dependency).
+:mod:`dr_adaptation.recording.writer`), ``timestamp_ns`` (the same, integer
+nanoseconds), then every field, nested names joined with dots (``header.stamp.sec``).
+Floats are written with all their digits (they read back bit for bit), NaN as ``NaN``,
+booleans as 1 / 0; arrays and sequences of messages (parameter events) as JSON text.
+``--format parquet`` writes ``<topic>.parquet`` instead, if pyarrow is installed (it is
+not a dependency).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..bag import BagError, open_reader
+from ..recording.errors import BagError
+from ..recording.reader import open_reader
 from .common import fail, output_dir
 
 

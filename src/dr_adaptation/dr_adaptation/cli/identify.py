@@ -62,7 +62,8 @@ def scenario_force(scenario: Scenario, n_samples: int) -> np.ndarray:
 def read_bag(path: Path, scenario_path: str | None, overrides: Sequence[str],
              force_source: str) -> Record:
     """Read the samples of a bag of a passive sweep (a clear error if the DR acted)."""
-    from ..bag import BagError, contiguous_samples, read_run
+    from ..recording.errors import BagError
+    from ..recording.reader import contiguous_samples, read_run
 
     try:
         run = read_run(path, scenario_path=scenario_path, overrides=overrides,

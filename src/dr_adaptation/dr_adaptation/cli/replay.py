@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..bag import BagError, contiguous_samples, read_run, read_scenario
+from ..recording.errors import BagError
+from ..recording.reader import contiguous_samples, read_run, read_scenario
 from ..replay import DIVERGENCE_NOTE, ReplayResult, compare, decision_dict, replay_decisions
 from ..supervisor import Decision, EventKind
 from .common import fail, output_dir, write_json

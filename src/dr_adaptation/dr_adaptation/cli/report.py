@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 from dr_plant_sim.excitation import instantaneous_frequency_hz
 
-from ..bag import SCENARIO_FILE, BagError, BagRun, contiguous_samples, read_run
+from ..recording.errors import BagError
+from ..recording.provenance import SCENARIO_FILE
+from ..recording.reader import BagRun, contiguous_samples, read_run
 from .common import fail, output_dir, write_json
 
 

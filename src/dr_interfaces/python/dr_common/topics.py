@@ -2,8 +2,8 @@
 
 One place for every node and tool. The nodes get rclpy ``QoSProfile`` objects built from
 these specs in :mod:`dr_common.ros.topics`; the bag tools build rosbags ``Qos`` records
-from the same specs (:mod:`dr_adaptation.bag`), so a bag stores the QoS the publishers
-offer without importing rclpy.
+from the same specs (:mod:`dr_adaptation.recording.typestore`), so a bag stores the QoS
+the publishers offer without importing rclpy.
 
 
 ``displacements`` and ``actuation`` carry every sample: reliable, with a deep KEEP_LAST
