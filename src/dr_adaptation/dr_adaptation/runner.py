@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
-from dr_controller.delay_law import (
-    DelayedFeedbackController,
+from dr_controller.feedback_controller import DelayedFeedbackController
+from dr_controller.feedback_law import (
     InvalidPairError,
     check_pair,
     delayed_feedback,
@@ -250,7 +250,7 @@ class _DelayLine:
     """The measured x_a of S loops for the delay law, read at t_k - tau (eq. 2).
 
     The values and the interpolation (1 - alpha) x_a[k - n] + alpha x_a[k - n - 1] of
-    :class:`dr_controller.delay_law.BatchDelayBuffer`, read faster: every sample is
+    :class:`dr_controller.delay_buffer.BatchDelayBuffer`, read faster: every sample is
     written twice, at rows r = k mod C and r + C of a (2C, S) array, so that the rows
     of samples k - n and k - n - 1 (0 <= n <= C - 2) are r + C - n and r + C - n - 1
     without a modulo, and the flat gather offsets are computed once per pair change

@@ -1,6 +1,6 @@
 """The ``dr_controller`` node: u = g x_a(t - tau) (eq. 2) on the ``displacements`` topic.
 
-A thin adapter around :class:`dr_controller.delay_law.DelayedFeedbackController`:
+A thin adapter around :class:`dr_controller.feedback_controller.DelayedFeedbackController`:
 
 * every ``DisplacementSample`` is pushed into the delay buffer, indexed by its sample
   number (not by arrival time); NaN or absurd values are rejected, counted and logged,
@@ -30,7 +30,7 @@ once, then hands both to the executor, which publishes the command here
 (:meth:`ControllerNode.publish_command`) so observers see every one. The parameters,
 their validation and ``pair_from_sample`` are the same; a pair set through the parameter
 service reaches the loop through the law's lock-free queue
-(:class:`~dr_controller.delay_law.DelayedFeedbackController`). The node's own watchdog
+(:class:`~dr_controller.feedback_controller.DelayedFeedbackController`). The node's own watchdog
 command is left to the bridge there (its keep-alives zero the target when commands
 stop, which they do when samples stop), and a restart's parameter reset is done by the
 executor (the law is reset at once, on the loop's thread).
@@ -63,7 +63,8 @@ from rclpy.parameter import Parameter
 from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 
 from .config import ControllerConfig
-from .delay_law import Command, DelayBufferError, DelayedFeedbackController, InvalidPairError
+from .feedback_controller import Command, DelayedFeedbackController
+from .feedback_law import DelayBufferError, InvalidPairError
 
 #: Parameters fixed for the node's life (they size buffers or pick the mode).
 READ_ONLY = ('sample_rate_hz', 'max_delay', 'max_force', 'watchdog_timeout', 'lockstep',

@@ -77,7 +77,8 @@ from dr_common.ros.topics import (
     REALTIME_QOS,
 )
 from dr_common.wire import WireError, decode_actuation, encode_displacement
-from dr_controller.delay_law import Command, DelayLawError
+from dr_controller.feedback_controller import Command
+from dr_controller.feedback_law import DelayLawError
 from rcl_interfaces.msg import (
     SetParametersResult,
 )

@@ -13,7 +13,7 @@ counted and reported, never waited for. The ``dr_controller`` node keeps its nam
 parameters (``gain``, ``delay``, ``enabled``, ``pair_from_sample``...), their
 validation and its status subscription: the supervisor sets the pair through the
 parameter service as before, atomically, and the loop takes it at a sample boundary
-from the law's lock-free queue (:mod:`dr_controller.delay_law`).
+from the law's lock-free queue (:mod:`dr_controller.feedback_controller`).
 
 ``rig_loop --layout topics`` is the earlier composed layout: the same two nodes on one
 executor talking over the topics inside the process. ``hardware_bridge`` and
