@@ -231,7 +231,7 @@ def test_a_supervisor_started_mid_run_says_so_holds_and_stalls_nothing(
     # The run is past the supervisor's first event when it starts (its old instance
     # died; the controller went on without it).
     first = record.decisions[0].sample
-    controller._horizon = math.inf  # noqa: SLF001 -- as after its supervisor_timeout
+    controller.sequencer.horizon = math.inf  # as after its supervisor_timeout
     for k in range(first + 300):
         g.publish(k, float(record.x_p[k]), float(record.x_a[k]))
     assert g.spin_until(lambda: len(g.commands) >= first + 300)

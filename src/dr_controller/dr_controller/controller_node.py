@@ -1,6 +1,9 @@
 """The ``dr_controller`` node: u = g x_a(t - tau) (eq. 2) on the ``displacements`` topic.
 
-A thin adapter around :class:`dr_controller.feedback_controller.DelayedFeedbackController`:
+A thin adapter (parameters, topics, timers) around
+:class:`dr_controller.feedback_controller.DelayedFeedbackController` and the ROS-free
+:class:`dr_controller.command_sequencer.CommandSequencer`, which holds the sample-side
+logic below (look-ahead, gaps, restarts, watchdogs) and is tested without rclpy:
 
 * every ``DisplacementSample`` is pushed into the delay buffer, indexed by its sample
   number (not by arrival time); NaN or absurd values are rejected, counted and logged,
@@ -38,8 +41,6 @@ executor (the law is reset at once, on the loop's thread).
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -62,6 +63,7 @@ from rclpy.parameter import Parameter
 
 from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
 
+from .command_sequencer import CommandSequencer, SequencerEvents, StartPair
 from .config import ControllerConfig
 from .feedback_controller import Command, DelayedFeedbackController
 from .feedback_law import DelayBufferError, InvalidPairError
@@ -88,23 +90,15 @@ class ControllerNode(Node):
         self.law = DelayedFeedbackController(
             config.sample_rate_hz, config.max_delay, config.max_force,
             gain=config.gain, delay=config.delay, enabled=config.enabled)
-        self.rejected_samples = 0
-        self.restarts = 0
-        self.watchdog_trips = 0
-        self.skipped_commands = 0
+        #: The samples-to-commands logic (look-ahead, gaps, restarts, watchdogs).
+        self.sequencer = CommandSequencer(
+            self.law, StartPair(config.gain, config.delay, config.enabled),
+            lockstep=config.lockstep, max_abs_displacement=config.max_abs_displacement,
+            last_sample=config.last_sample, watchdog_timeout=config.watchdog_timeout,
+            supervisor_timeout=config.supervisor_timeout, events=_NodeEvents(self))
         self.unapplied_stops = 0  #: safety stops this node applied itself (NOT APPLIED)
         self._stopped_here = False  # until the output is enabled again by a parameter set
-        self._held_x_a = 0.0
-        self._newest: int | None = None
-        self._next_command = 0
-        self._last_sample_wall = time.monotonic()
-        self._watchdog_tripped = False
-        # Lockstep: commands up to the supervisor's next event may be computed.
-        self._sync = config.lockstep
-        self._horizon = -1 if self._sync else math.inf
-        self._blocked_since: float | None = None
-        #: No command past the run's last sample (when known).
-        self._last_sample = math.inf if config.last_sample < 0 else config.last_sample
+        self._start_queued = False  # the law has the start pair (a restart): params only
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
         self.add_pre_set_parameters_callback(self._disabling_is_always_valid)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -168,24 +162,48 @@ class ControllerNode(Node):
         # a user's `ros2 param set gain`, applies from the next sample).
         from_sample = (self.get_parameter('pair_from_sample').value
                        if 'pair_from_sample' in names else -1)
-        try:
-            self.law.set_pair(gain, delay, from_sample=from_sample if from_sample >= 0 else None,
-                              enabled=enabled)
-        except InvalidPairError as err:  # validated above; kept as a last guard
-            self.get_logger().error(f'pair not applied: {err}')
-            return
+        if not self._start_queued:
+            try:
+                self.law.set_pair(gain, delay,
+                                  from_sample=from_sample if from_sample >= 0 else None,
+                                  enabled=enabled)
+            except InvalidPairError as err:  # validated above; kept as a last guard
+                self.get_logger().error(f'pair not applied: {err}')
+                return
         where = f'from sample {from_sample}' if from_sample >= 0 else 'from the next sample'
         self.get_logger().info(f'pair g = {gain:.6g} N/m, tau = {delay * 1e3:.6g} ms, '
                                f'enabled = {enabled} {where}')
 
+    # ---------------------------------------------------------------- counters
+    @property
+    def rejected_samples(self) -> int:
+        """Samples rejected (non-finite or absurd), x_a held in their place."""
+        return self.sequencer.rejected_samples
+
+    @property
+    def restarts(self) -> int:
+        """Times the sample number went back (a restarted plant)."""
+        return self.sequencer.restarts
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Times samples stopped for ``watchdog_timeout`` (realtime)."""
+        return self.sequencer.watchdog_trips
+
+    @property
+    def skipped_commands(self) -> int:
+        """Lockstep commands skipped (the buffer ran past them)."""
+        return self.sequencer.skipped_commands
+
     # ---------------------------------------------------------------- data
     def _on_sample(self, data: bytes) -> None:
         msg = decode_displacement(data)
-        if self._sync:
-            self._store(msg.sample, msg.x_p, msg.x_a)
-            self._send_ready_commands()
+        sequencer = self.sequencer
+        if sequencer.lockstep:
+            sequencer.store(msg.sample, msg.x_p, msg.x_a)
+            sequencer.send_ready_commands()
             return
-        command = self.take_sample(msg.sample, msg.x_p, msg.x_a)
+        command = sequencer.take_sample(msg.sample, msg.x_p, msg.x_a)
         if command is not None:
             self._publish(command)
 
@@ -196,99 +214,57 @@ class ControllerNode(Node):
         thread (``in_loop``) and sends the command itself, then publishes it with
         :meth:`publish_command`.
         """
-        self._store(sample, x_p, x_a)
-        if sample >= self._next_command and sample <= self._last_sample:
-            command = self.law.command(sample)
-            self._next_command = sample + 1
-            return command
-        return None
+        return self.sequencer.take_sample(sample, x_p, x_a)
 
     def publish_command(self, command: Command) -> None:
         """Publish a command computed by :meth:`take_sample` on ``actuation`` (observers)."""
         self._publish(command)
 
-    def _store(self, sample: int, x_p: float, x_a: float) -> None:
-        """Push one sample into the delay buffer (checks, restarts and gaps as documented)."""
-        self._last_sample_wall = time.monotonic()
-        if self._watchdog_tripped:
-            self._watchdog_tripped = False
-            self.get_logger().info(f'samples resumed at sample {sample}')
-        if self._newest is not None and sample <= self._newest:
-            self._restart(sample)
-        limit = self.config.max_abs_displacement
-        if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(x_p)):
-            self.rejected_samples += 1
-            self.get_logger().warning(
-                f'sample {sample} rejected (x_p = {x_p!r}, x_a = {x_a!r}: must be '
-                f'finite and within +-{limit:g} m); holding x_a = {self._held_x_a:g} m '
-                f'({self.rejected_samples} rejected so far)', throttle_duration_sec=1.0)
-            x_a = self._held_x_a
-        if self._newest is not None and sample > self._newest + 1:
-            # Samples lost on the way (realtime): hold the last value over the gap.
-            for missing in range(self._newest + 1, sample):
-                self.law.push(missing, self._held_x_a)
-        self.law.push(sample, x_a)
-        self._held_x_a = x_a
-        self._newest = sample
+    def _restarted(self, sample: int, previous: int) -> None:
+        """After a restart (the sequencer reset the law and queued the start pair).
 
-    def _restart(self, sample: int) -> None:
-        """Start a new experiment from the configured start: the plant started again.
-
-        Every sample is forgotten (never act on stale ones), and the pair goes back to
-        the one this node started with (its parameter file's ``gain``, ``delay``,
-        ``enabled``), as the restarted supervisor starts its schedule over: the new run
-        is the experiment its scenario describes, not the old one's tail.
+        The parameters go back to the pair this node started with (its parameter file's
+        ``gain``, ``delay``, ``enabled``), as the restarted supervisor starts its
+        schedule over: the new run is the experiment its scenario describes.
         """
-        self.restarts += 1
         start = self.config
         self.get_logger().warning(
-            f'sample {sample} after sample {self._newest}: the plant restarted; delay buffer '
+            f'sample {sample} after sample {previous}: the plant restarted; delay buffer '
             f'reset, pair back to the start (g = {start.gain:g} N/m, tau = {start.delay:g} s, '
             f'enabled = {start.enabled}) from g = {self.law.gain:g} N/m, '
             f'tau = {self.law.delay:g} s')
-        self.law.reset()
         if self.in_loop:
-            # On the loop's thread: the law at once, the parameters by the executor
-            # (_watch), which also serves the parameter services.
-            self.law.set_pair(start.gain, start.delay, enabled=start.enabled)
+            # On the loop's thread: the parameters are set by the executor (_watch),
+            # which also serves the parameter services.
             self._restart_pending = True
         else:
-            self._reset_parameters()
+            self._reset_parameters(start_queued=True)
         self._stopped_here = False
-        self._newest = None
-        self._next_command = sample
-        self._held_x_a = 0.0
-        if self._sync:
-            self._horizon = -1  # wait for the (restarted) supervisor's status
 
-    def _reset_parameters(self) -> None:
-        """Set the parameters back to the configured start pair (after a restart)."""
+    def _reset_parameters(self, *, start_queued: bool = False) -> None:
+        """Set the parameters back to the configured start pair (after a restart).
+
+        ``start_queued``: the law has the start pair already (set only the parameters).
+        """
         start = self.config
-        result = self.set_parameters_atomically([
-            Parameter('gain', value=start.gain), Parameter('delay', value=start.delay),
-            Parameter('enabled', value=start.enabled), Parameter('pair_from_sample', value=-1)])
-        if not result.successful:  # an extra on-set callback refused it: apply it anyway
+        self._start_queued = start_queued
+        try:
+            result = self.set_parameters_atomically([
+                Parameter('gain', value=start.gain), Parameter('delay', value=start.delay),
+                Parameter('enabled', value=start.enabled),
+                Parameter('pair_from_sample', value=-1)])
+        finally:
+            self._start_queued = False
+        # An extra on-set callback refused it: apply it anyway.
+        if not result.successful and not start_queued:
             self.law.set_pair(start.gain, start.delay, enabled=start.enabled)
 
     def _on_status(self, msg: AdaptationStatus) -> None:
         if (msg.state == AdaptationStatus.SAFETY_STOP and msg.enabled
                 and self.get_parameter('enabled').value and not self._stopped_here):
             self._disable_for_unapplied_stop(msg)
-        if not self._sync:
-            return
-        horizon = int(msg.next_event_sample)
-        if 0 <= horizon < self._next_command - 1:
-            # A supervisor that (re)started while the run went on announces an event
-            # already past: it cannot decide there, so holding for it would only stall
-            # the loop until supervisor_timeout.
-            self.get_logger().warning(
-                f'the supervisor announces its next event at sample {horizon}, but commands '
-                f'up to {self._next_command - 1} are out: not holding for it')
-            return
-        self._horizon = math.inf if horizon < 0 else horizon
-        self._end_hold()
-        if self._newest is not None:
-            self._send_ready_commands()
+        if self.sequencer.lockstep:
+            self.sequencer.set_horizon(int(msg.next_event_sample))
 
     def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
         """Stop the DR here: the supervisor stopped it but could not reach this node."""
@@ -305,43 +281,12 @@ class ControllerNode(Node):
             self.get_logger().error(f'the parameter enabled could not be set ({result.reason}); '
                                     'the output is disabled all the same')
 
-    def _end_hold(self) -> None:
-        """End a hold at the horizon: its time does not count for the watchdog."""
-        if self._blocked_since is not None:
-            self._last_sample_wall = max(self._last_sample_wall, time.monotonic())
-        self._blocked_since = None
-
-    def _send_ready_commands(self) -> None:
-        law, horizon = self.law, min(self._horizon, self._last_sample)
-        k = self._next_command
-        while k <= horizon and law.ready(k):
-            try:
-                self._send(law.command(k))
-            except DelayBufferError as err:
-                # The source ran past what the buffer keeps while this node held at the
-                # horizon (a plant that does not wait): skip, never fake, the command.
-                self.skipped_commands += 1
-                self._next_command = k + 1
-                self.get_logger().error(
-                    f'command for sample {k} skipped: {err} ({self.skipped_commands} '
-                    'skipped; is the plant really in lockstep?)', throttle_duration_sec=1.0)
-            k = self._next_command
-        if k > horizon and k <= self._last_sample and self._blocked_since is None:
-            self._blocked_since = time.monotonic()
-
-    def _send(self, command: Command) -> None:
-        """Publish the command of the next sample to command."""
-        self._publish(command)
-        self._next_command = command.sample + 1
-
     def _publish(self, command: Command) -> None:
         sec, nanosec = stamp_of_sample(command.sample, self.config.sample_rate_hz)
         self._publisher.publish(encode_actuation(sec, nanosec, *command))
 
     # ---------------------------------------------------------------- watchdogs
     def _watch(self) -> None:
-        now = time.monotonic()
-        config = self.config
         if self.in_loop:
             # The bridge zeroes the target when commands stop (they stop with the
             # samples); here only a restart's parameters are left to set.
@@ -349,31 +294,56 @@ class ControllerNode(Node):
                 self._restart_pending = False
                 self._reset_parameters()
             return
-        # Realtime only: in lockstep the plant would apply a zero as the command of a
-        # sample (and samples also stop while this node holds at the horizon); a
-        # lockstep plant has its own command timeout.
-        if (self._newest is not None and not self._watchdog_tripped and not self._sync
-                and self._newest < self._last_sample
-                and now - self._last_sample_wall > config.watchdog_timeout):
-            self._watchdog_tripped = True
-            self.watchdog_trips += 1
-            # A zero for the plant; it takes no command's place (the ones owed are sent
-            # when samples resume).
-            sample = max(self._next_command, self._newest + 1)
-            self._publish(Command(sample, 0.0, self.law.gain, self.law.delay, False, False))
-            self.get_logger().warning(
-                f'no sample for {config.watchdog_timeout:g} s (last: {self._newest}): '
-                'output zero until samples resume')
-        if (self._sync and self._blocked_since is not None and self._newest is not None
-                and self._next_command > self._horizon
-                and now - self._blocked_since > config.supervisor_timeout):
-            self.get_logger().warning(
-                f'no decision from the supervisor for {config.supervisor_timeout:g} s at '
-                f'sample {self._horizon}: continuing without it, last pair kept '
-                f'(g = {self.law.gain:g} N/m, tau = {self.law.delay:g} s)')
-            self._horizon = math.inf
-            self._end_hold()
-            self._send_ready_commands()
+        self.sequencer.watch()
+
+
+class _NodeEvents(SequencerEvents):
+    """The sequencer's events as the node's log messages and publications."""
+
+    def __init__(self, node: ControllerNode) -> None:
+        self.node = node
+
+    def send(self, command: Command) -> None:
+        self.node.publish_command(command)
+
+    def sample_rejected(self, sample: int, x_p: float, x_a: float, held_x_a: float) -> None:
+        node = self.node
+        node.get_logger().warning(
+            f'sample {sample} rejected (x_p = {x_p!r}, x_a = {x_a!r}: must be '
+            f'finite and within +-{node.config.max_abs_displacement:g} m); holding '
+            f'x_a = {held_x_a:g} m ({node.rejected_samples} rejected so far)',
+            throttle_duration_sec=1.0)
+
+    def samples_resumed(self, sample: int) -> None:
+        self.node.get_logger().info(f'samples resumed at sample {sample}')
+
+    def restarted(self, sample: int, previous: int) -> None:
+        self.node._restarted(sample, previous)  # noqa: SLF001 -- the node's own adapter
+
+    def command_skipped(self, sample: int, error: DelayBufferError) -> None:
+        self.node.get_logger().error(
+            f'command for sample {sample} skipped: {error} '
+            f'({self.node.skipped_commands} skipped; is the plant really in lockstep?)',
+            throttle_duration_sec=1.0)
+
+    def past_event_announced(self, horizon: int, last_sent: int) -> None:
+        self.node.get_logger().warning(
+            f'the supervisor announces its next event at sample {horizon}, but commands '
+            f'up to {last_sent} are out: not holding for it')
+
+    def watchdog_tripped(self, command: Command) -> None:
+        node = self.node
+        node.publish_command(command)
+        node.get_logger().warning(
+            f'no sample for {node.config.watchdog_timeout:g} s '
+            f'(last: {node.sequencer.newest}): output zero until samples resume')
+
+    def supervisor_given_up(self, horizon: float) -> None:
+        node = self.node
+        node.get_logger().warning(
+            f'no decision from the supervisor for {node.config.supervisor_timeout:g} s at '
+            f'sample {horizon}: continuing without it, last pair kept '
+            f'(g = {node.law.gain:g} N/m, tau = {node.law.delay:g} s)')
 
 
 def main(args: Sequence[str] | None = None) -> int:
