@@ -138,7 +138,8 @@ def test_the_core_is_what_the_lint_rule_checks_and_includes_the_tools() -> None:
                  'dr_adaptation.recording.records', 'dr_adaptation.recording.reader',
                  'dr_controller.feedback_law', 'dr_controller.delay_buffer',
                  'dr_controller.batch_law', 'dr_controller.feedback_controller',
-                 'dr_controller.command_sequencer'):
+                 'dr_controller.command_sequencer', 'dr_plant_sim.command_accounting',
+                 'dr_adaptation.tracking'):
         assert name in modules
     for name in ('dr_common.ros.topics', 'dr_controller.controller_node',
                  'dr_adaptation.monitor', 'dr_adaptation.experiment'):

@@ -1,6 +1,7 @@
 """The ``plant_sim`` node: the sampled-data plant on the ``displacements`` topic.
 
-A thin adapter around :class:`dr_plant_sim.sampled.SampledPlant`. It publishes the
+A thin adapter around :class:`dr_plant_sim.sampled.SampledPlant` and the command
+logic of :mod:`dr_plant_sim.command_accounting` (ROS-free, tested alone). It publishes the
 measured x_p, x_a (and the excitation force in the same message) of each sample as a
 ``DisplacementSample`` and applies the ``ActuationCommand`` that answers it.
 
@@ -43,6 +44,7 @@ from rosgraph_msgs.msg import Clock
 
 from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
+from .command_accounting import LockstepStepper, RealtimeStepper
 from .config import PlantSimConfig
 from .sampled import Measurement, SampledPlant
 
@@ -76,16 +78,12 @@ class PlantSimNode(Node):
             ActuationCommand, ACTUATION,
             self._on_command_lockstep if lockstep else self._on_command_realtime, LOOP_QOS,
             raw=True)
-        self._commands: dict[int, float] = {}
+        self._lockstep = LockstepStepper(self.plant)
+        self._realtime = RealtimeStepper(self.plant)
         self._started = False
         self._created = time.monotonic()
         self._waiting_since = self._created
         self.published = 0
-        self.late = 0
-        self.missing = 0
-        self.stale = 0
-        self._latest_u = 0.0
-        self._latest_sample = -1
         self._finished_at: float | None = None
         self._reported = False
         if lockstep:
@@ -98,6 +96,21 @@ class PlantSimNode(Node):
         self.get_logger().info(
             f'{config.mode} plant: {self.n_samples} samples at {self.rate:g} Hz, '
             f'{len(config.primary.chain.masses) + 2} DOF, seed {config.seed}')
+
+    @property
+    def stale(self) -> int:
+        """Lockstep commands ignored (for an applied sample, before start, after end)."""
+        return self._lockstep.stale
+
+    @property
+    def late(self) -> int:
+        """Realtime commands for an older sample than the one due."""
+        return self._realtime.late
+
+    @property
+    def missing(self) -> int:
+        """Realtime ticks with no command for their own sample."""
+        return self._realtime.missing
 
     # ---------------------------------------------------------------- publishing
     def _publish(self, sample: Measurement) -> None:
@@ -148,7 +161,7 @@ class PlantSimNode(Node):
                 self._started = True
                 self._waiting_since = now
                 self.get_logger().info('peers matched: starting the lockstep run')
-                self._publish(self.plant.read())
+                self._publish(self._lockstep.start())
             elif now - self._created > timeouts.start_timeout:
                 request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
             return
@@ -163,22 +176,14 @@ class PlantSimNode(Node):
 
     def _on_command_lockstep(self, data: bytes) -> None:
         msg = decode_actuation(data)
-        sample = msg.sample
-        plant = self.plant
-        if sample < plant.sample or not self._started or self._finished_at is not None:
-            self.stale += 1
-            return
-        self._commands[sample] = msg.u
-        commands = self._commands
-        last = self.n_samples - 1
-        while plant.sample in commands:
-            k = plant.sample
-            plant.write(commands.pop(k))
-            if k == last:
+        stepper = self._lockstep
+        for measurement in stepper.command(msg.sample, msg.u):
+            self._publish(measurement)
+        if stepper.finished:
+            if self._finished_at is None:
                 self._finished_at = time.monotonic()
                 self._finish()
-                return
-            self._publish(plant.read())
+            return
         self._waiting_since = time.monotonic()
 
     def _finish(self) -> None:
@@ -206,33 +211,23 @@ class PlantSimNode(Node):
             return
         self._started = True
         self._t0 = time.monotonic()
-        self._publish(self.plant.read())
+        self._publish(self._realtime.start())
         self._timer = wall_timer(self, 1.0 / self.rate, self._realtime_tick)
 
     def _on_command_realtime(self, data: bytes) -> None:
         msg = decode_actuation(data)
-        sample = msg.sample
-        if sample < self.plant.sample:
-            self.late += 1
-            return
-        if sample >= self._latest_sample:
-            self._latest_sample = sample
-            self._latest_u = msg.u
+        self._realtime.command(msg.sample, msg.u)
 
     def _realtime_tick(self) -> None:
-        plant = self.plant
-        k = plant.sample
-        if self._latest_sample != k:
-            self.missing += 1
-        plant.write(self._latest_u)
-        if k + 1 >= self.n_samples:
+        measurement = self._realtime.tick()
+        if measurement is None:
             self._report()
             if self._timer is not None:
                 self._timer.cancel()
             if self.config.exit_when_done:
                 request_exit(self, 0)
             return
-        self._publish(plant.read())
+        self._publish(measurement)
 
     def _report(self) -> None:
         if self._started and self.config.mode == 'realtime':
