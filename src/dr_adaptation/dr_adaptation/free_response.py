@@ -83,6 +83,13 @@ def orthonormal_basis(basis: FloatArray) -> FloatArray:
     return np.asarray(q, dtype=float)
 
 
+def block_fit_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
+    """Return what the least-squares fit leaves of each row of ``blocks`` (B, L), per sample."""
+    # x less its projection (not |x|^2 - |Q^T x|^2, which loses sqrt(eps) of x)
+    residual: FloatArray = blocks - (blocks @ orthonormal) @ orthonormal.T
+    return residual
+
+
 def block_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
     """Residual RMS of each row of ``blocks`` (shape (B, L)) after the least-squares fit.
 
@@ -94,8 +101,7 @@ def block_residuals(blocks: FloatArray, orthonormal: FloatArray) -> FloatArray:
         (L, p) orthonormal columns spanning the regressors (:func:`orthonormal_basis`
         of :func:`block_basis`).
     """
-    # x less its projection (not |x|^2 - |Q^T x|^2, which loses sqrt(eps) of x)
-    residual = blocks - (blocks @ orthonormal) @ orthonormal.T
+    residual = block_fit_residuals(blocks, orthonormal)
     energy = np.einsum('ij,ij->i', residual, residual)
     return np.asarray(np.sqrt(energy / blocks.shape[1]), dtype=float)
 
@@ -124,8 +130,8 @@ def free_part(x_p: FloatArray, sample_rate_hz: float, frequency_hz: float) -> fl
     scale = math.sqrt(float(np.mean(blocks * blocks)))
     if scale == 0:
         return 0.0
-    q = orthonormal_basis(block_basis(block, sample_rate_hz, frequency_hz))
-    left = blocks - (blocks @ q) @ q.T
+    left = block_fit_residuals(blocks, orthonormal_basis(block_basis(block, sample_rate_hz,
+                                                                      frequency_hz)))
     noise = 0.5 * float(np.mean(np.diff(left, axis=1) ** 2))
     return math.sqrt(max(float(np.mean(left * left)) - noise, 0.0)) / scale
 

@@ -48,7 +48,7 @@ from .correction import (
 from .free_response import FreeResponseAssessment, FreeResponseMonitor, free_part
 from .frequency import FrequencyError
 from .tracking import ChirpEstimate, PhasorModel, PhasorPoint, estimate_chirp
-from .tuning import pair_from_phasor
+from .tuning import pair_from_phasor, tuned_pair
 
 
 class State(IntEnum):
@@ -415,8 +415,7 @@ class Supervisor:
         reference = self.config.tracking.reference
         signal = xa
         if reference is not TrackingReference.X_A:
-            window = force[-self._tracking_samples:] if force is not None else None
-            if force is not None and window is not None and bool(np.all(np.isfinite(window))):
+            if force is not None and bool(np.all(np.isfinite(force[-self._tracking_samples:]))):
                 signal = force
             elif reference is TrackingReference.EXCITATION:
                 return 'frequency not tracked: no finite excitation samples in the window'
@@ -627,8 +626,7 @@ class Supervisor:
         """
         abscissae = []
         for negative in (False, True):
-            self._negative = negative
-            gain, delay = self._tuned()
+            gain, delay = self._tuned(negative)
             sigma = self._nominal_model_abscissa(gain, delay)
             abscissae.append(math.inf if sigma is None else sigma)
         return abscissae[1] < abscissae[0]
@@ -653,8 +651,10 @@ class Supervisor:
             return msg
         return None
 
-    def _tuned(self) -> tuple[float, float]:
+    def _tuned(self, negative: bool | None = None) -> tuple[float, float]:
         """(g_n, tau_n) from (8) with m^_a, k^, c^ and f^ (eq. 20).
+
+        ``negative``: the family of (8) to use (default: the one chosen, tuning.branch).
 
         Tracking: from the model (T3) at the predicted f^, on the branch nearest the
         delay in force (a wrap of the phase does not make tau jump by a period), with
@@ -662,24 +662,23 @@ class Supervisor:
         w tau, while f^ rises at r [Hz/s].
         """
         mass = self.config.nominal.absorber_mass
+        negative = self._negative if negative is None else negative
         if self._tracking and self._model is not None:
             frequency = self._predicted_frequency()
             omega = 2.0 * math.pi * frequency
             near = self.delay if self.gain != 0 else None
             pair = pair_from_phasor(self._model.phasor(frequency), frequency,
-                                    negative=self._negative, near_delay=near)
+                                    negative=negative, near_delay=near)
             rate = self.frequency_rate_hz_per_s if math.isfinite(
                 self.frequency_rate_hz_per_s) else 0.0
             delay = pair.delay + math.pi * rate * pair.delay**2 / omega
             self._tuned_at_hz = frequency
             return float(pair.gain), float(delay)
-        if self._negative:
+        if negative:
             omega = 2.0 * math.pi * self.frequency_hz
             phasor = complex(self.k_hat - mass * omega * omega, omega * self.c_hat)  # (12)
             pair = pair_from_phasor(phasor, self.frequency_hz, negative=True)
             return float(pair.gain), float(pair.delay)
-        from .tuning import tuned_pair
-
         pair = tuned_pair(mass, self.k_hat, self.c_hat, self.frequency_hz)
         return float(pair.gain), float(pair.delay)
 
