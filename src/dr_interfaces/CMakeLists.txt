@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/DisplacementSample.msg"
   "msg/ActuationCommand.msg"
   "msg/AdaptationStatus.msg"
+  "msg/SafetyStopPending.msg"
   "srv/EvaluatePair.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

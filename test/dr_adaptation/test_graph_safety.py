@@ -7,7 +7,10 @@ answers its request, refuses it, or is silent (its parameter services gone). In 
 case the output must be off by the end, and the run's verdict must say which: an
 answered stop is control as configured; a refused or unanswered one is a loss of
 control, reported by the supervisor, and the controller disables itself from the
-NOT APPLIED status. Launch-free: the three nodes and the monitor in this process.
+NOT APPLIED status. A supervisor that dies right after it sent its stop to a silent
+controller can report nothing: the controller's stop watchdog disables the output from
+the stop's announcement and the supervisor's silence. Launch-free: the three nodes and
+the monitor in this process.
 """
 
 from __future__ import annotations
@@ -70,7 +73,29 @@ def go_silent_after_the_switch_on(controller: ControllerNode) -> None:
     timer = controller.create_timer(0.001, drop_services)
 
 
-def run_graph(tmp_path: Path, tamper: Callable[[ControllerNode], None] | None
+class SupervisorGoneAfterItsStop(SupervisorNode):
+    """Announces its safety stop once and sends it, then is gone: no status, no heartbeat."""
+
+    announced: int | None = None  #: the sample of the stop it announced
+
+    def _announce_stop(self) -> None:
+        if self.announced is not None:
+            return
+        super()._announce_stop()
+        if self._pending_stop is not None:
+            self.announced = int(self._pending_stop.sample)
+
+    def _watch_request(self) -> None:
+        if self.announced is None:
+            super()._watch_request()
+
+    def _on_sample(self, data: bytes) -> None:
+        if self.announced is None:
+            super()._on_sample(data)
+
+
+def run_graph(tmp_path: Path, tamper: Callable[[ControllerNode], None] | None,
+              supervisor_type: type[SupervisorNode] = SupervisorNode,
               ) -> tuple[RunRecord, list[str], ControllerNode, SupervisorNode]:
     scenario = load_scenario(CONFIG / 'paper_sim.yaml', OVERRIDES)
     params = write_parameter_file(experiment_document(scenario), tmp_path / 'params.yaml')
@@ -82,7 +107,7 @@ def run_graph(tmp_path: Path, tamper: Callable[[ControllerNode], None] | None
     try:
         monitor = ExperimentMonitor(graph_scenario, context=context)
         controller = ControllerNode(context=context)
-        supervisor = SupervisorNode(context=context)
+        supervisor = supervisor_type(context=context)
         nodes += [monitor, controller, supervisor, PlantSimNode(context=context)]
         if tamper is not None:
             tamper(controller)
@@ -124,3 +149,20 @@ def test_a_refused_or_unanswered_stop_still_stops_and_fails_the_run(tmp_path, ta
     assert np.all(record.u[-1000:] == 0.0)
     assert len(failures) == 1 and failures[0].startswith('loss of control'), failures
     assert 'the controller disabled itself' in failures[0]
+
+
+def test_a_supervisor_gone_with_its_stop_unanswered_is_stopped_by_the_controller(
+        tmp_path) -> None:
+    """Silent controller, and the supervisor gone right after sending its stop."""
+    record, failures, controller, supervisor = run_graph(
+        tmp_path, go_silent_after_the_switch_on, SupervisorGoneAfterItsStop)
+    assert isinstance(supervisor, SupervisorGoneAfterItsStop)
+    stop = supervisor.announced
+    assert stop is not None, 'the plant did not diverge: no stop was decided'
+    assert stops(record) == [], 'the supervisor reported nothing about its stop'
+    assert controller.orphaned_stops == 1 and controller.unapplied_stops == 0
+    assert not controller.law.enabled
+    # Lockstep: held at the stop's event, then off exactly where the stop would apply.
+    assert np.any(record.u[stop - 100:stop + 1] != 0.0)
+    assert np.all(record.u[stop + 1:] == 0.0)
+    assert len(failures) == 1 and failures[0].startswith('the supervisor fell silent'), failures

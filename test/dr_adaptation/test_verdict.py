@@ -14,7 +14,7 @@ import pytest
 from dr_adaptation.runner import RunRecord, run_scenario
 from dr_adaptation.scenario import load_scenario
 from dr_adaptation.supervisor import State
-from dr_adaptation.verdict import control_failures, scheduled_dr_on_sample
+from dr_adaptation.verdict import SILENCE_MARGIN_S, control_failures, scheduled_dr_on_sample
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 #: The realised gain 1.6 x the nominal one: the nominal pair is unstable on this plant
@@ -88,3 +88,21 @@ def test_a_safety_stop_not_applied_is_a_loss_of_control(diverging) -> None:
                         'on at the end)']
     off = control_failures(record._replace(decisions=refused), dr_on)
     assert len(off) == 1 and 'the controller disabled itself' in off[0]
+
+
+def test_a_supervisor_silent_from_an_announced_event_is_a_failure(converging) -> None:
+    record, dr_on = converging
+    rate, n = record.sample_rate_hz, record.gain.size
+    # Cut the decisions after one whose next event lies well inside the run.
+    cut = next(i for i, d in enumerate(record.decisions)
+               if d.pair_changed and 0 <= d.next_event_sample < n - 3 * rate)
+    kept = record.decisions[:cut + 1]
+    promised = kept[-1].next_event_sample
+    failures = control_failures(record._replace(decisions=kept), dr_on)
+    assert failures == [
+        f'the supervisor fell silent: its last decision (sample {kept[-1].sample}) announced '
+        f'an event at sample {promised}, and no decision came in the '
+        f'{(n - promised) / rate:.3g} s of the run left after it']
+    # Announced within the margin of the end: possibly only late, not a failure.
+    late = kept[-1]._replace(next_event_sample=n - round(SILENCE_MARGIN_S * rate) + 1)
+    assert control_failures(record._replace(decisions=[*kept[:-1], late]), dr_on) == []

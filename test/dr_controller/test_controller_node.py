@@ -28,8 +28,10 @@ from dr_common.ros.topics import (  # noqa: E402
     ACTUATION,
     ADAPTATION_STATUS,
     DISPLACEMENTS,
+    SAFETY_STOP_PENDING,
     SAMPLE_QOS,
     STATUS_QOS,
+    STOP_PENDING_QOS,
 )
 from dr_controller.controller_node import ControllerNode  # noqa: E402
 from dr_controller.delay_law import DelayBufferError  # noqa: E402
@@ -44,6 +46,7 @@ from dr_interfaces.msg import (  # noqa: E402
     ActuationCommand,
     AdaptationStatus,
     DisplacementSample,
+    SafetyStopPending,
 )
 
 pytestmark = pytest.mark.ros
@@ -100,6 +103,8 @@ class Harness:
                                                       SAMPLE_QOS)
             self.status = self.peer.create_publisher(AdaptationStatus, ADAPTATION_STATUS,
                                                      STATUS_QOS)
+            self.stop_pending = self.peer.create_publisher(
+                SafetyStopPending, SAFETY_STOP_PENDING, STOP_PENDING_QOS)
             self.peer.create_subscription(ActuationCommand, ACTUATION, self._on_command,
                                           SAMPLE_QOS)
             self.client = self.peer.create_client(
@@ -111,6 +116,7 @@ class Harness:
                              if p.topic_name == f'/{ACTUATION}')
             assert self.spin_until(lambda: self.samples.get_subscription_count() >= 1
                                    and actuation.get_subscription_count() >= 1
+                                   and self.stop_pending.get_subscription_count() >= 1
                                    and self.client.service_is_ready()), 'no discovery'
         except BaseException:
             self.close()
@@ -307,6 +313,64 @@ def test_a_safety_stop_reported_not_applied_disables_the_output_here(harness) ->
                                       enabled=False, next_event_sample=-1))
     h.spin_for(0.2)
     assert h.controller.unapplied_stops == 1
+
+
+def announce_stop(h: Harness, sample: int, seconds: float) -> None:
+    """Publish the supervisor's stop heartbeat every 0.1 s for ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while True:
+        h.stop_pending.publish(SafetyStopPending(sample=sample, reason='safety stop: test'))
+        if time.monotonic() >= deadline:
+            return
+        h.spin_for(0.1)
+
+
+def test_a_stop_announced_then_silence_disables_the_output_here(harness) -> None:
+    """The stop watchdog: announced, never confirmed, the supervisor gone."""
+    timeout = 1.0
+    h = harness(gain=120.0, delay=0.0043, supervisor_timeout=timeout)
+    h.feed(range(30), x_a_known, expect=30)
+    announce_stop(h, 25, 2.5 * timeout)  # heard all along: the supervisor is alive
+    assert h.controller.get_parameter('enabled').value
+    assert h.controller.orphaned_stops == 0
+    silent_from = time.monotonic()
+    assert h.spin_until(lambda: not h.controller.get_parameter('enabled').value)
+    assert time.monotonic() - silent_from >= timeout  # not before supervisor_timeout
+    assert h.controller.orphaned_stops == 1 and h.controller.unapplied_stops == 0
+    h.feed(range(30, 60), x_a_known, expect=60)
+    assert not h.controller.law.enabled
+    assert all(c.u == 0.0 and not c.enabled for c in h.commands[30:])
+    assert_commands(h.commands[:30], range(30), 120.0, 0.0043, x_a_known)
+
+
+def test_a_confirmed_stop_leaves_the_watchdog_nothing_to_do(harness) -> None:
+    timeout = 0.5
+    h = harness(gain=120.0, delay=0.0043, supervisor_timeout=timeout)
+    h.feed(range(30), x_a_known, expect=30)
+    announce_stop(h, 25, 0.2)
+    assert h.set_atomically(enabled=False, pair_from_sample=26).successful
+    h.spin_for(3 * timeout)
+    assert h.controller.orphaned_stops == 0
+    # The output was enabled by hand again afterwards: the old stop is not pending.
+    assert h.set_atomically(enabled=True).successful
+    h.spin_for(3 * timeout)
+    assert h.controller.get_parameter('enabled').value and h.controller.orphaned_stops == 0
+
+
+def test_lockstep_a_stop_announced_at_the_horizon_applies_from_the_next_sample(harness) -> None:
+    """Held at the event of a stop that never comes: off from the stop's sample + 1."""
+    gain, delay = 100.0, 0.0102  # command k needs x_a up to k - 10
+    h = harness(gain=gain, delay=delay, lockstep=True, watchdog_timeout=30.0,
+                supervisor_timeout=1.0)
+    h.publish_status(next_event_sample=40)
+    h.feed(range(100), x_a_known)
+    assert h.spin_until(lambda: len(h.commands) >= 41)
+    announce_stop(h, 40, 0.0)  # the supervisor decides its stop at 40, then is gone
+    assert h.spin_until(lambda: len(h.commands) >= 110)
+    assert h.controller.orphaned_stops == 1 and not h.controller.law.enabled
+    assert_commands(h.commands[:41], range(41), gain, delay, x_a_known)
+    assert [c.sample for c in h.commands[41:110]] == list(range(41, 110))
+    assert all(c.u == 0.0 and not c.enabled for c in h.commands[41:110])
 
 
 def test_parameter_descriptors_say_meaning_unit_and_range(harness) -> None:

@@ -14,6 +14,10 @@ at the samples it asks for, and:
   answer within ``service_timeout``; a safety stop is never given up: it is reported
   NOT APPLIED, logged as a loss of control, and asked for again at the next window
   (the controller disables itself when it sees that status);
+* announces every safety stop it sends on ``safety_stop_pending``
+  (``dr_interfaces/SafetyStopPending``) and repeats it every 0.1 s until the controller
+  confirms it: a supervisor that dies before it can report a stop NOT APPLIED leaves the
+  controller that evidence, and its silence (the controller's stop watchdog);
 * reaches the controller as ``controller_node`` relative to its own namespace;
 * starts over when the sample number goes back (a restarted plant); started while an
   experiment runs (its first sample past its first event), it says so and holds;
@@ -49,8 +53,11 @@ from dr_common.ros.topics import (
     DIAGNOSTICS_QOS,
     DISPLACEMENTS,
     LOOP_QOS,
+    SAFETY_STOP_PENDING,
     STATUS_QOS,
+    STOP_PENDING_QOS,
 )
+from dr_common.stamps import stamp_of_sample
 from dr_common.wire import decode_displacement
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
@@ -59,7 +66,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_parameter_events
 from std_srvs.srv import Trigger
 
-from dr_interfaces.msg import AdaptationStatus, DisplacementSample
+from dr_interfaces.msg import AdaptationStatus, DisplacementSample, SafetyStopPending
 from dr_interfaces.srv import EvaluatePair
 
 from .config import SupervisorConfig
@@ -110,6 +117,10 @@ class SupervisorNode(Node):
         self.stops_not_applied = 0  #: safety stops the controller refused or left unanswered
         self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
+        #: The safety stop sent and not yet confirmed (announced every 0.1 s).
+        self._pending_stop: Decision | None = None
+        self._stop_pending = self.create_publisher(SafetyStopPending, SAFETY_STOP_PENDING,
+                                                   STOP_PENDING_QOS)
         self._start()
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
@@ -137,6 +148,7 @@ class SupervisorNode(Node):
         self._size = size
         self._newest = -1
         self._next_event = self.supervisor.next_event_sample
+        self._pending_stop = None
         self._status.publish(start_status(
             self._next_event, State.PASSIVE, reason, AdaptationStatus,
             k_hat=self.supervisor.k_hat, c_hat=self.supervisor.c_hat,
@@ -320,6 +332,9 @@ class SupervisorNode(Node):
             _parameter('enabled', decision.enabled),
             _parameter('pair_from_sample', int(decision.sample) + 1)]
         self._in_flight = (decision, time.monotonic())
+        if decision.state is State.SAFETY_STOP and not decision.enabled:
+            self._pending_stop = decision
+            self._announce_stop()
         future = self._client.call_async(request)
         future.add_done_callback(lambda done, d=decision: self._on_response(d, done))
 
@@ -333,12 +348,26 @@ class SupervisorNode(Node):
         except Exception as err:  # noqa: BLE001 -- any failure of the call is a refusal
             accepted, why = False, f'call failed: {err}'
         if accepted:
+            if decision.enabled or decision is self._pending_stop:
+                self._pending_stop = None  # confirmed, or the DR is on again by decision
             self._report(decision)
         else:
             self._refused(decision, f'the controller refused it: {why}')
         self._send_next()
 
+    def _announce_stop(self) -> None:
+        """Tell the controller a stop is pending (its stop watchdog's evidence)."""
+        stop = self._pending_stop
+        if stop is None:
+            return
+        msg = SafetyStopPending()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_of_sample(stop.sample, self.rate)
+        msg.sample = int(stop.sample)
+        msg.reason = stop.reason
+        self._stop_pending.publish(msg)
+
     def _watch_request(self) -> None:
+        self._announce_stop()
         if self._in_flight is None:
             return
         decision, sent = self._in_flight

@@ -16,6 +16,10 @@ from .config import SupervisorConfig
 from .runner import RunRecord
 from .supervisor import State
 
+#: [s] A decision announced this far before the end of the run and never seen means the
+#: supervisor fell silent (died or hung); closer to the end it may only be late.
+SILENCE_MARGIN_S = 2.0
+
 
 def scheduled_dr_on_sample(supervisor: SupervisorConfig, n_samples: int) -> int | None:
     """Return the sample of the supervisor's switch-on (``schedule.dr_on_time``) or None.
@@ -44,7 +48,8 @@ def control_failures(record: RunRecord, dr_on_sample: int | None) -> list[str]:
         One sentence per failure: no decision at all; no pair ever changed although
         the DR was due on; a decided pair that never reached the commands; a safety
         stop reported not applied (a loss of control, even if the controller then
-        disabled itself).
+        disabled itself); the supervisor silent from an event it announced more than
+        :data:`SILENCE_MARGIN_S` before the end.
     """
     decisions = sorted(record.decisions, key=lambda d: d.sample)
     n = record.gain.size
@@ -78,4 +83,11 @@ def control_failures(record: RunRecord, dr_on_sample: int | None) -> list[str]:
                 + ('the output was still on at the end)' if still_on else
                    'the output was off at the end: the controller disabled itself)'))
             break
+    last = decisions[-1]
+    promised = int(last.next_event_sample)
+    if 0 <= promised < n - round(SILENCE_MARGIN_S * record.sample_rate_hz):
+        failures.append(
+            f'the supervisor fell silent: its last decision (sample {last.sample}) announced '
+            f'an event at sample {promised}, and no decision came in the '
+            f'{(n - promised) / record.sample_rate_hz:.3g} s of the run left after it')
     return failures

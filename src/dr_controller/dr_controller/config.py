@@ -41,7 +41,9 @@ class ControllerConfig(BaseModel):
     #: Lockstep: compute commands ahead (tau spans many samples) and wait, at each
     #: supervisor event, for its decision, so that runs are deterministic.
     lockstep: bool = False
-    #: Lockstep: a supervisor silent this long [s] is given up (the last pair is kept).
+    #: [s] Lockstep: a supervisor silent this long is given up (the last pair is kept).
+    #: Any mode: a safety stop the supervisor announced and then went silent this long
+    #: without confirming disables the output here (the stop watchdog).
     supervisor_timeout: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 3.0
     #: The sample from which a (gain, delay) set together with it applies; -1 = the next.
     pair_from_sample: Annotated[int, Field(ge=-1)] = -1

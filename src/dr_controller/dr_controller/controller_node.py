@@ -21,6 +21,12 @@ logic below (look-ahead, gaps, restarts, watchdogs) and is tested without rclpy:
   if the rest of it is invalid, the rest is dropped (logged) and the disable applied;
 * a status of the supervisor that reports a safety stop NOT APPLIED (its request was
   refused, unanswered or lost) disables the output here, at once, logged as an error;
+* a stop watchdog: the supervisor announces each safety stop it sends
+  (``safety_stop_pending``) and repeats it while the stop is not confirmed; if the output
+  is still on and the announcements stop for ``supervisor_timeout`` (the supervisor is
+  gone, or stuck, before it could report its stop), or a lockstep controller gives up
+  waiting for the decision with a stop announced, the output is disabled here, from the
+  sample after the stop's, logged as an error;
 * a watchdog outputs zero when samples stop for ``watchdog_timeout`` seconds;
 * a sample number that goes back (a restarted plant) is a new experiment: the delay
   buffer is reset, so no stale sample is ever used, and the pair goes back to the
@@ -41,6 +47,7 @@ executor (the law is reset at once, on the loop's thread).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -52,8 +59,10 @@ from dr_common.ros.topics import (
     ADAPTATION_STATUS,
     DISPLACEMENTS,
     LOOP_QOS,
+    SAFETY_STOP_PENDING,
     SAMPLE_QOS,
     STATUS_QOS,
+    STOP_PENDING_QOS,
 )
 from dr_common.stamps import stamp_of_sample
 from dr_common.wire import decode_displacement, encode_actuation
@@ -61,7 +70,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from dr_interfaces.msg import ActuationCommand, AdaptationStatus, DisplacementSample
+from dr_interfaces.msg import (
+    ActuationCommand,
+    AdaptationStatus,
+    DisplacementSample,
+    SafetyStopPending,
+)
 
 from .command_sequencer import CommandSequencer, SequencerEvents, StartPair
 from .config import ControllerConfig
@@ -97,6 +111,11 @@ class ControllerNode(Node):
             last_sample=config.last_sample, watchdog_timeout=config.watchdog_timeout,
             supervisor_timeout=config.supervisor_timeout, events=_NodeEvents(self))
         self.unapplied_stops = 0  #: safety stops this node applied itself (NOT APPLIED)
+        #: Safety stops this node applied itself because the supervisor fell silent while
+        #: it had one pending (the stop watchdog).
+        self.orphaned_stops = 0
+        #: The newest announced stop not yet confirmed: (sample, reason, wall time heard).
+        self._stop_pending: tuple[int, str, float] | None = None
         self._stopped_here = False  # until the output is enabled again by a parameter set
         self._start_queued = False  # the law has the start pair (a restart): params only
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
@@ -108,6 +127,8 @@ class ControllerNode(Node):
                                      LOOP_QOS, raw=True)
         self.create_subscription(AdaptationStatus, ADAPTATION_STATUS, self._on_status,
                                  STATUS_QOS)
+        self.create_subscription(SafetyStopPending, SAFETY_STOP_PENDING,
+                                 self._on_stop_pending, STOP_PENDING_QOS)
         period = min(0.1, config.watchdog_timeout / 4)
         wall_timer(self, 0.02 if self.in_loop else period, self._watch)
         mode = 'in a rig loop' if self.in_loop else (
@@ -233,6 +254,7 @@ class ControllerNode(Node):
             f'reset, pair back to the start (g = {start.gain:g} N/m, tau = {start.delay:g} s, '
             f'enabled = {start.enabled}) from g = {self.law.gain:g} N/m, '
             f'tau = {self.law.delay:g} s')
+        self._stop_pending = None  # the stop of an earlier run
         if self.in_loop:
             # On the loop's thread: the parameters are set by the executor (_watch),
             # which also serves the parameter services.
@@ -269,15 +291,51 @@ class ControllerNode(Node):
     def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
         """Stop the DR here: the supervisor stopped it but could not reach this node."""
         self.unapplied_stops += 1
-        self._stopped_here = True
-        self.get_logger().error(
+        self._disable_here(
             f'the supervisor reports a safety stop NOT APPLIED at sample {msg.sample} '
-            f'({msg.reason}); disabling the output here')
+            f'({msg.reason}); disabling the output here', -1)
+
+    def _on_stop_pending(self, msg: SafetyStopPending) -> None:
+        self._stop_pending = (int(msg.sample), msg.reason, time.monotonic())
+
+    def _check_pending_stop(self, *, given_up: bool = False) -> bool:
+        """Disable the output if a stop was announced, not confirmed, and the supervisor is silent.
+
+        ``given_up``: a lockstep controller stops waiting for the decision now (no
+        decision for ``supervisor_timeout``), so the stop is applied from the sample
+        after the stop's, before any command past the horizon goes out. Returns whether
+        the output was disabled.
+        """
+        pending = self._stop_pending
+        if pending is None:
+            return False
+        if self._stopped_here or not self.get_parameter('enabled').value:
+            self._stop_pending = None  # confirmed (or stopped here): nothing pending
+            return False
+        sample, reason, heard = pending
+        silent = time.monotonic() - heard
+        if not given_up and silent <= self.config.supervisor_timeout:
+            return False
+        self._stop_pending = None
+        self.orphaned_stops += 1
+        self._disable_here(
+            f'the supervisor announced a safety stop at sample {sample} ({reason}) and has '
+            f'not confirmed it; nothing heard from it for {silent:.2g} s (supervisor_timeout '
+            f'{self.config.supervisor_timeout:g} s): disabling the output here from sample '
+            f'{sample + 1}', sample + 1)
+        return True
+
+    def _disable_here(self, why: str, from_sample: int) -> None:
+        """Disable the output from ``from_sample`` (-1: the next command), logged as an error."""
+        self._stopped_here = True
+        self.get_logger().error(why)
         # pair_from_sample marks the set as this node's own, not a manual override.
-        result = self.set_parameters_atomically([Parameter('enabled', value=False),
-                                                 Parameter('pair_from_sample', value=-1)])
+        result = self.set_parameters_atomically([
+            Parameter('enabled', value=False), Parameter('pair_from_sample', value=from_sample)])
         if not result.successful:  # another on-set callback refused it: disable anyway
-            self.law.set_pair(self.law.gain, self.law.delay, enabled=False)
+            self.law.set_pair(self.law.gain, self.law.delay,
+                              from_sample=from_sample if from_sample >= 0 else None,
+                              enabled=False)
             self.get_logger().error(f'the parameter enabled could not be set ({result.reason}); '
                                     'the output is disabled all the same')
 
@@ -287,6 +345,7 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- watchdogs
     def _watch(self) -> None:
+        self._check_pending_stop()
         if self.in_loop:
             # The bridge zeroes the target when commands stop (they stop with the
             # samples); here only a restart's parameters are left to set.
@@ -340,6 +399,12 @@ class _NodeEvents(SequencerEvents):
 
     def supervisor_given_up(self, horizon: float) -> None:
         node = self.node
+        node._check_pending_stop(given_up=True)  # noqa: SLF001 -- the node's own adapter
+        if node._stopped_here:  # noqa: SLF001
+            node.get_logger().warning(
+                f'no decision from the supervisor for {node.config.supervisor_timeout:g} s at '
+                f'sample {horizon}: continuing without it, the output disabled here')
+            return
         node.get_logger().warning(
             f'no decision from the supervisor for {node.config.supervisor_timeout:g} s at '
             f'sample {horizon}: continuing without it, last pair kept '

@@ -74,6 +74,10 @@ ADAPTATION_STATUS = 'adaptation_status'  #: dr_interfaces/AdaptationStatus
 CLOCK = '/clock'  #: rosgraph_msgs/Clock, published by a lockstep plant
 PARAMETER_EVENTS = '/parameter_events'  #: rcl_interfaces/ParameterEvent, every node's
 DIAGNOSTICS = 'diagnostics'  #: diagnostic_msgs/DiagnosticArray, hardware_bridge's counters
+#: dr_interfaces/SafetyStopPending: the supervisor's heartbeat while a stop it decided is
+#: not confirmed by the controller (the loop's own topic: not recorded, the statuses
+#: record the stop itself).
+SAFETY_STOP_PENDING = 'safety_stop_pending'
 
 DISPLACEMENT_TYPE = 'dr_interfaces/msg/DisplacementSample'
 ACTUATION_TYPE = 'dr_interfaces/msg/ActuationCommand'
@@ -81,6 +85,7 @@ STATUS_TYPE = 'dr_interfaces/msg/AdaptationStatus'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+STOP_PENDING_TYPE = 'dr_interfaces/msg/SafetyStopPending'
 #: The project's own message types (dr_interfaces).
 DR_TYPES = (DISPLACEMENT_TYPE, ACTUATION_TYPE, STATUS_TYPE)
 
@@ -111,6 +116,10 @@ CLOCK_QOS = QosSpec(_KEEP_LAST, 1, Reliability.BEST_EFFORT, Durability.VOLATILE)
 
 #: rclpy's ``qos_profile_parameter_events`` (rcl's default for /parameter_events).
 PARAMETER_EVENTS_QOS = QosSpec(_KEEP_LAST, 1000, _RELIABLE, Durability.VOLATILE)
+
+#: The supervisor's stop heartbeat: the newest announcements; a controller that joins
+#: later has nothing to act on (it never enabled the output for that supervisor).
+STOP_PENDING_QOS = QosSpec(_KEEP_LAST, 10, _RELIABLE, Durability.VOLATILE)
 
 #: ``hardware_bridge``'s diagnostics publisher (depth 10, rclpy's defaults otherwise).
 DIAGNOSTICS_QOS = QosSpec(_KEEP_LAST, 10, _RELIABLE, Durability.VOLATILE)

@@ -16,13 +16,14 @@ from dr_common.topics import (
     DIAGNOSTICS,
     DISPLACEMENTS,
     PARAMETER_EVENTS,
+    SAFETY_STOP_PENDING,
     QosSpec,
 )
 
 __all__ = [
     'ACTUATION', 'ADAPTATION_STATUS', 'CLOCK', 'CLOCK_QOS', 'DIAGNOSTICS', 'DIAGNOSTICS_QOS',
     'DISPLACEMENTS', 'LOOP_QOS', 'OBSERVER_QOS', 'PARAMETER_EVENTS', 'REALTIME_QOS',
-    'SAMPLE_QOS', 'STATUS_QOS', 'profile',
+    'SAFETY_STOP_PENDING', 'SAMPLE_QOS', 'STATUS_QOS', 'STOP_PENDING_QOS', 'profile',
 ]
 
 _HISTORY = {topics.History.KEEP_LAST: HistoryPolicy.KEEP_LAST,
@@ -45,5 +46,6 @@ OBSERVER_QOS = profile(topics.OBSERVER_QOS)
 LOOP_QOS = profile(topics.LOOP_QOS)
 REALTIME_QOS = profile(topics.REALTIME_QOS)
 STATUS_QOS = profile(topics.STATUS_QOS)
+STOP_PENDING_QOS = profile(topics.STOP_PENDING_QOS)
 CLOCK_QOS = profile(topics.CLOCK_QOS)
 DIAGNOSTICS_QOS = profile(topics.DIAGNOSTICS_QOS)
