@@ -87,7 +87,7 @@ PARAMETER_EVENT_TYPE = 'rcl_interfaces/msg/ParameterEvent'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 STOP_PENDING_TYPE = 'dr_interfaces/msg/SafetyStopPending'
 #: The project's own message types (dr_interfaces).
-DR_TYPES = (DISPLACEMENT_TYPE, ACTUATION_TYPE, STATUS_TYPE)
+DR_TYPES = (DISPLACEMENT_TYPE, ACTUATION_TYPE, STATUS_TYPE, STOP_PENDING_TYPE)
 
 #: Samples a per-sample writer or reader keeps (100 s at 1 kHz).
 SAMPLE_DEPTH = 100_000
