@@ -321,3 +321,27 @@ def test_dr_design_warns_of_an_interval_shorter_than_t_c(tmp_path, capsys):
 def test_all_states_are_names_in_the_summary(paper):
     _, _, summary = paper
     assert {s['state'] for s in summary['steps']} <= {s.name.lower() for s in State}
+
+
+def test_batch_gives_tracking_supervisors_the_excitation_as_single_runs_do():
+    # A tracking supervisor reading the excitation channel (reference auto: the force
+    # when it is measured), beside one reading x_a and one not tracking, in one batch.
+    drift = load_scenario(CONFIG / 'paper_sim_drift.yaml', [
+        'plant_sim.duration=40.0', 'plant_sim.excitation.frequency_profile.times=[25.0, 45.0]'])
+    from_x_a = scenario_from_document(apply_overrides(drift.document, [
+        'adaptation_supervisor.tracking.reference=x_a']))
+    steady = load_scenario(CONFIG / 'paper_sim.yaml', ['plant_sim.duration=40.0'])
+    variants = [drift, from_x_a, steady]
+    batch = run_batch(variants)
+    for i, scenario in enumerate(variants):
+        single = run_scenario(scenario)
+        scale = np.max(np.abs(single.x_p))
+        assert np.max(np.abs(batch.x_p[i] - single.x_p)) < 1e-9 * scale
+        assert [(d.sample, d.state) for d in batch.decisions[i]] == [
+            (d.sample, d.state) for d in single.decisions]
+        for a, b in zip(batch.decisions[i], single.decisions, strict=True):
+            assert a.frequency_hz == pytest.approx(b.frequency_hz, rel=1e-9)
+            assert a.gain == pytest.approx(b.gain, rel=1e-9)
+    # The two trackers differ: the excitation was really given to the first.
+    ours = [d.frequency_hz for d in batch.decisions[0]]
+    assert ours != [d.frequency_hz for d in batch.decisions[1]]

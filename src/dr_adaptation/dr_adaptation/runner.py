@@ -304,6 +304,40 @@ class _DelayLine:
         return result
 
 
+class _ExcitationHistory:
+    """The newest samples of the excitation channel, for the supervisors that read it.
+
+    Only a supervisor tracking the frequency from the excitation
+    (``tracking.reference`` auto or excitation) is given it, as
+    :func:`run_scenario` gives it; the others decide from x_p and x_a alone, so the
+    loop keeps nothing for them. A ring of each reader's ``history_length`` samples.
+    """
+
+    def __init__(self, supervisors: Sequence[Supervisor]) -> None:
+        self.readers = np.array([
+            i for i, s in enumerate(supervisors)
+            if s.config.tracking.mode is TrackingMode.TRACK
+            and s.config.tracking.reference is not TrackingReference.X_A], dtype=np.int64)
+        self.column = {int(i): j for j, i in enumerate(self.readers)}
+        length = max((supervisors[i].history_length for i in self.column), default=1)
+        self.length = length
+        self.ring = np.zeros((length, self.readers.size))
+
+    def push(self, sample: int, force: FloatArray) -> None:
+        """Keep the excitation [N] of ``sample`` (all scenarios, shape (S,))."""
+        if self.readers.size:
+            self.ring[sample % self.length] = force[self.readers]
+
+    def window(self, index: int, start: int, stop: int) -> FloatArray | None:
+        """Return samples ``start .. stop - 1`` of scenario ``index`` (None: not a reader)."""
+        column = self.column.get(index)
+        if column is None:
+            return None
+        rows = np.arange(start, stop) % self.length
+        window: FloatArray = self.ring[rows, column]
+        return window
+
+
 def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
     """Run the plant, controller law and supervisors of S scenarios together, no ROS.
 
@@ -316,13 +350,6 @@ def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
     if not scenarios:
         msg = 'run_batch needs at least one scenario'
         raise ValueError(msg)
-    for scenario in scenarios:
-        tracking = scenario.supervisor.tracking
-        if tracking.mode is TrackingMode.TRACK and tracking.reference is not TrackingReference.X_A:
-            msg = (f'{scenario.source}: the batch loop gives the supervisors x_p and x_a only; '
-                   'a tracking scenario needs adaptation_supervisor.tracking.reference = x_a '
-                   f'here (got {tracking.reference.value})')
-            raise ValueError(msg)
     plant = BatchSampledPlant([s.plant for s in scenarios])
     n = plant.n_samples
     fs = plant.sample_rate_hz
@@ -339,6 +366,7 @@ def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
     heapq.heapify(events)
     next_due = events[0][0] if events else -1
     sink.start(supervisors, n, fs)
+    excitation = _ExcitationHistory(supervisors)
 
     def split() -> tuple[int | np.ndarray, np.ndarray, np.ndarray]:
         """Split the delays into whole samples and fractions; say where u is not zero."""
@@ -352,6 +380,7 @@ def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
     for k in range(n):
         sample = plant.read()
         sink.record(k, sample.x_p, sample.x_a)
+        excitation.push(k, sample.excitation)
         line.push(k, sample.x_a)
         u = delayed_feedback(gain, line.delayed(k))
         if limited:
@@ -362,8 +391,9 @@ def run_batch_loop(scenarios: Sequence[Scenario], sink: SampleSink) -> None:
             while events and events[0][0] == k:
                 i = heapq.heappop(events)[1]
                 sup = supervisors[i]
-                x_p, x_a = sink.window(i, max(0, k + 1 - sup.history_length), k + 1)
-                decision = sup.on_event(k, x_p, x_a)
+                start = max(0, k + 1 - sup.history_length)
+                x_p, x_a = sink.window(i, start, k + 1)
+                decision = sup.on_event(k, x_p, x_a, excitation.window(i, start, k + 1))
                 if decision.pair_changed:
                     try:  # each scenario's own controller limits, as run_scenario
                         check_pair(decision.gain, decision.delay, max_delays[i])
