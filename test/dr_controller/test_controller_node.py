@@ -479,6 +479,29 @@ def test_restart_resets_the_buffer_and_the_pair_to_the_start(harness) -> None:
     assert_commands(h.commands[100:], range(60), gain, delay, second_run)
 
 
+def test_lockstep_restart_seen_by_the_supervisor_first_holds_at_its_first_event(
+        harness) -> None:
+    """The restarted supervisor's START can arrive before the first sample of the new run."""
+    gain, delay = 100.0, 0.0102  # command k needs x_a up to k - 10
+    h = harness(gain=gain, delay=delay, lockstep=True, watchdog_timeout=30.0,
+                supervisor_timeout=60.0)
+    h.publish_status(next_event_sample=-1)
+    h.feed(range(100), x_a_known)
+    assert h.spin_until(lambda: len(h.commands) >= 110)  # runs ahead by floor(tau f_s)
+    # The supervisor saw the plant restart first: its START for the new run (first
+    # event at 40), in the old run's numbers an event long past.
+    h.status.publish(AdaptationStatus(sample=0, next_event_sample=40,
+                                      event=AdaptationStatus.EVENT_START))
+    h.spin_for(0.3)
+    h.feed(range(100), x_a_known)  # the new run
+    assert h.spin_until(lambda: len(h.commands) >= 110 + 41)
+    h.spin_for(0.3)
+    assert [c.sample for c in h.commands[110:]] == list(range(41))  # held at 40
+    h.publish_status(next_event_sample=-1, sample=40)
+    assert h.spin_until(lambda: len(h.commands) >= 220)
+    assert [c.sample for c in h.commands[110:]] == list(range(110))
+
+
 def test_restart_at_a_later_sample_number_resets_too(harness) -> None:
     h = harness(gain=100.0, delay=0.0102)
     h.feed(range(100), x_a_known, expect=100)

@@ -54,7 +54,12 @@ class SequencerEvents:
         """Report the first sample after the watchdog tripped."""
 
     def restarted(self, sample: int, previous: int) -> None:
-        """Report ``sample`` after ``previous``: buffer reset, start pair queued."""
+        """Report ``sample`` after ``previous``: buffer reset, start pair queued.
+
+        Called after the reset (in lockstep the horizon is then -1: no command until a
+        status of the restarted supervisor, or a :meth:`CommandSequencer.set_horizon`
+        from here).
+        """
 
     def command_skipped(self, sample: int, error: DelayBufferError) -> None:
         """Report a lockstep command not computed (the buffer ran past it)."""
@@ -160,12 +165,13 @@ class CommandSequencer:
         law, start = self.law, self.start
         law.reset()
         law.set_pair(start.gain, start.delay, enabled=start.enabled)
-        self.events.restarted(sample, previous)
         self.newest = None
         self.next_command = sample
         self.held_x_a = 0.0
         if self.lockstep:
             self.horizon = -1  # wait for the (restarted) supervisor's status
+        # Last, so that a horizon the listener sets here (a status that came first) holds.
+        self.events.restarted(sample, previous)
 
     # ---------------------------------------------------------------- lockstep
     def set_horizon(self, next_event_sample: int) -> None:

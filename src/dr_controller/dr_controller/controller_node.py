@@ -117,6 +117,9 @@ class ControllerNode(Node):
         #: The newest announced stop not yet confirmed: (sample, reason, wall time heard).
         self._stop_pending: tuple[int, str, float] | None = None
         self._stopped_here = False  # until the output is enabled again by a parameter set
+        #: Lockstep: the first event a restarted supervisor announced before this node
+        #: saw the plant restart (see _on_status).
+        self._early_start: int | None = None
         self._start_queued = False  # the law has the start pair (a restart): params only
         self._publisher = self.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
         self.add_pre_set_parameters_callback(self._disabling_is_always_valid)
@@ -255,6 +258,12 @@ class ControllerNode(Node):
             f'enabled = {start.enabled}) from g = {self.law.gain:g} N/m, '
             f'tau = {self.law.delay:g} s')
         self._stop_pending = None  # the stop of an earlier run
+        early, self._early_start = self._early_start, None
+        if early is not None:  # the restarted supervisor's start came first
+            self.get_logger().info(
+                f'the supervisor started over before this node saw the restart: holding '
+                f'at its first event, sample {early}')
+            self.sequencer.set_horizon(early)
         if self.in_loop:
             # On the loop's thread: the parameters are set by the executor (_watch),
             # which also serves the parameter services.
@@ -286,7 +295,14 @@ class ControllerNode(Node):
                 and self.get_parameter('enabled').value and not self._stopped_here):
             self._disable_for_unapplied_stop(msg)
         if self.sequencer.lockstep:
-            self.sequencer.set_horizon(int(msg.next_event_sample))
+            horizon = int(msg.next_event_sample)
+            # A supervisor that saw the plant restart before this node did announces
+            # the new run's first event, already past in the old run's numbers: kept
+            # for the restart (any later status makes it stale).
+            self._early_start = horizon if (
+                msg.event == AdaptationStatus.EVENT_START
+                and 0 <= horizon < self.sequencer.next_command - 1) else None
+            self.sequencer.set_horizon(horizon)
 
     def _disable_for_unapplied_stop(self, msg: AdaptationStatus) -> None:
         """Stop the DR here: the supervisor stopped it but could not reach this node."""
