@@ -25,6 +25,7 @@ from typing import IO, Any
 
 import numpy as np
 import yaml
+from dr_common.startup_trace import mark
 
 from .runner import RunRecord
 from .scenario import Scenario, apply_overrides, scenario_from_document
@@ -361,6 +362,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     from .monitor import ExperimentMonitor
 
     use_project_dds_profile()  # this process's monitor, and the nodes it starts
+    mark('dr-experiment', 'rclpy imported')
 
     from .runner import check_record_fits
 
@@ -373,6 +375,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                                   out / 'params.yaml')
     graph_scenario = scenario_from_document(yaml.safe_load(params.read_text()), str(params))
     domain = free_domain() if domain_id is None else domain_id
+    mark('dr-experiment', 'domain chosen')
     if timeout is None:
         timeout = 120.0 + 10.0 * scenario.plant.duration
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -386,6 +389,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     context = rclpy.context.Context()
     rclpy.init(args=ros_args if in_process else None, context=context)
     started = time.monotonic()
+    mark('dr-experiment', 'start-up clock started', started)  # startup_time counts from here
     nodes: list[Any] = []
     bridge_active = False
     try:
@@ -439,8 +443,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 if rig is not None and name in ('dr_controller', 'hardware_bridge',
                                                 'rig_loop'):
                     command = rig.wrap(command)
+                mark('dr-experiment', f'spawn {name}')
                 processes[name] = subprocess.Popen(command, env=env, stdout=log_files[name],
                                                    stderr=subprocess.STDOUT)
+            mark('dr-experiment', 'nodes spawned')
         if rig is not None:
             bridge = 'rig_loop' if rig.composed else 'hardware_bridge'
 

@@ -21,6 +21,7 @@ from dr_common.ros.topics import (
     OBSERVER_QOS,
     STATUS_QOS,
 )
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_actuation, decode_displacement
 from rclpy.node import Node
 
@@ -82,6 +83,7 @@ class ExperimentMonitor(Node):
             return
         if self._first_wall is None:
             self._first_wall = now
+            mark('dr-experiment', 'first sample', now)
         self._last_wall = now
         if not self._have_sample[k]:
             self.samples_received += 1

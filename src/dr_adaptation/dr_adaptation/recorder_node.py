@@ -59,6 +59,7 @@ from dr_common.ros.topics import (
     OBSERVER_QOS,
     STATUS_QOS,
 )
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_actuation, decode_displacement
 from dr_plant_sim.config import Frozen
 from pydantic import Field
@@ -330,8 +331,10 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     from rclpy.signals import SignalHandlerOptions
 
+    mark('recorder', 'imports done')
     rclpy.init(args=args,  # type: ignore[arg-type]  # rcl takes any sequence of str
                signal_handler_options=SignalHandlerOptions.NO)
+    mark('recorder', 'rclpy initialised')
     node = None
     code = 0
     signals: list[int] = []
@@ -342,6 +345,7 @@ def main(args: Sequence[str] | None = None) -> int:
             print(f'error: recorder: {err}', file=sys.stderr, flush=True)
             return 2
         recorder = node
+        mark('recorder', 'nodes constructed')
 
         def on_signal(number: int, _frame: object) -> None:
             signals.append(number)

@@ -51,6 +51,7 @@ from dr_common.ros.topics import (
     LOOP_QOS,
     STATUS_QOS,
 )
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_displacement
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
@@ -406,6 +407,7 @@ def check_scenario_files(args: Sequence[str]) -> str:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_adaptation adaptation_supervisor``."""
+    mark('adaptation_supervisor', 'imports done')
     problem = check_scenario_files(sys.argv if args is None else args)
     if problem:
         print(f'error: {problem}', file=sys.stderr, flush=True)

@@ -56,6 +56,7 @@ from dr_common.ros.topics import (
     STATUS_QOS,
 )
 from dr_common.stamps import stamp_of_sample
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_displacement, encode_actuation
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -348,6 +349,7 @@ class _NodeEvents(SequencerEvents):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_controller dr_controller``."""
+    mark('dr_controller', 'imports done')
     return run(ControllerNode, args)
 
 

@@ -36,6 +36,7 @@ from dr_common.ros.topics import (
     SAMPLE_QOS,
 )
 from dr_common.stamps import stamp_of_sample
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_actuation, encode_displacement
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -161,6 +162,7 @@ class PlantSimNode(Node):
                 self._started = True
                 self._waiting_since = now
                 self.get_logger().info('peers matched: starting the lockstep run')
+                mark('plant_sim', 'peers matched')
                 self._publish(self._lockstep.start())
             elif now - self._created > timeouts.start_timeout:
                 request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
@@ -240,6 +242,7 @@ class PlantSimNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_plant_sim plant_sim``."""
+    mark('plant_sim', 'imports done')
     return run(PlantSimNode, args)
 
 

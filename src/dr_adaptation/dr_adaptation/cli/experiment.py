@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+from dr_common.startup_trace import mark
+
 from ..scenario import ScenarioError, load_scenario
 from .common import fail, nominal_sets, output_dir
 from .report_text import write_results
@@ -54,6 +56,7 @@ def _progress_printer() -> Callable[[Progress], None]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``dr-experiment``."""
+    mark('dr-experiment', 'imports done')
     parser = argparse.ArgumentParser(prog='dr-experiment',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('scenario', help='scenario file (ROS 2 parameter file)')
@@ -104,6 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_record_fits(scenario)  # the monitor keeps the whole run
     except ScenarioError as err:
         fail(str(err))
+    mark('dr-experiment', 'scenario loaded')
     wanted = 'lockstep' if args.plant == 'sim' else 'realtime'
     if scenario.plant.mode != wanted:
         fail(f'{scenario.source}: plant_sim.mode is {scenario.plant.mode!r}; --plant '
@@ -185,6 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         'samples_per_second': record.time.size / seconds, 'ros_domain_id': result.domain_id,
         'control_failures': failures},
         plots=not args.no_plots)
+    mark('dr-experiment', 'results written')
     bag_failure = ''
     if bag is not None:
         from ..experiment import record_from_bag
@@ -199,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'dr-experiment: bag {bag}; its report (dr-report):')
         report_argv = [str(bag), '--out', str(out / 'report')]
         report.main([*report_argv, '--no-plots'] if args.no_plots else report_argv)
+        mark('dr-experiment', 'report written')
     if bag_failure:
         print(f'dr-experiment: FAILED: {bag_failure}', file=sys.stderr)
         return 1

@@ -27,6 +27,7 @@ from rclpy.timer import Timer
 
 from dr_common.parameters import ROS_STANDARD_PARAMETERS, ParameterError
 from dr_common.ros.parameters import unknown_overrides
+from dr_common.startup_trace import mark
 
 
 def _first_line(err: Exception) -> str:
@@ -192,10 +193,12 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     given = sys.argv if args is None else args
     use_project_dds_profile()
     _refuse_empty_parameter_files(given)
+    who = Path(sys.argv[0]).name  # the executable, for the start-up marks
     try:
         rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
         raise NodeSetupError(_first_line(err)) from None
+    mark(who, 'rclpy initialised')
     nodes: list[Node] = []
     refused: tuple[type[Exception], ...] = (NodeSetupError, *setup_errors)
     try:
@@ -205,6 +208,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
         if message:
             raise NodeSetupError(message)
         _warn_unmatched_sections(nodes, given)
+        mark(who, 'nodes constructed')
     except refused as err:
         for node in reversed(nodes):
             node.destroy_node()
