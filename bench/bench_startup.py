@@ -96,6 +96,7 @@ def one_run(tree: Path | None, scenario: str, out: Path, duration: float,
     for item in read_marks(trace):
         key = (item['who'], item['event'])
         phases.setdefault(key, item['t'] - t0)  # the first of each (one process each)
+        phases.setdefault(('cpu', *key), item.get('cpu', float('nan')))
     summary = out / 'summary.json'
     if summary.exists():
         phases['startup_seconds'] = json.loads(summary.read_text())['run']['startup_seconds']
@@ -155,6 +156,20 @@ def spans(run: dict[str, Any]) -> dict[str, float]:
     between('results written -> report written', (tool, 'results written'),
             (tool, 'report written'))
     rows['command -> exit (whole job)'] = run['total']
+    # CPU time [s] of each process (every thread, from its start) at its marks.
+    cpu_rows = [(f'CPU {name}: at imports done', ('cpu', name, 'imports done'))
+                for name in NODES]
+    cpu_rows += [(f'CPU {name}: at constructed', ('cpu', name, 'nodes constructed'))
+                 for name in NODES]
+    cpu_rows += [('CPU dr-experiment: at nodes spawned', ('cpu', tool, 'nodes spawned')),
+                 ('CPU dr-experiment: at first sample', ('cpu', tool, 'first sample'))]
+    for name, key in cpu_rows:
+        if key in run:
+            rows[name] = run[key]
+    keys = [('cpu', name, 'nodes constructed') for name in NODES]
+    if all(key in run for key in keys) and ('cpu', tool, 'first sample') in run:
+        rows['CPU all processes: constructed + tool at first sample'] = sum(
+            run[key] for key in keys) + run[('cpu', tool, 'first sample')]
     return rows
 
 
