@@ -266,16 +266,64 @@ def check_realtime(rig: RigSettings) -> None:
             raise ExperimentError(msg)
 
 
-def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
-    """Find a ROS domain in 1..101 where no other node is seen, for an isolated run.
+#: The RTPS well-known ports (DDSI-RTPS 2.x, 9.6.1.1): a Fast DDS participant of domain d
+#: binds its discovery and data UDP ports in PB + DG d .. PB + DG (d + 1) - 1 (PB 7400,
+#: DG 250), whatever its participant index. (Linux's ephemeral ports start at 32768, in
+#: domain 101's range: a client socket there makes that domain look taken, no harm.)
+RTPS_PORT_BASE = 7400
+RTPS_DOMAIN_GAIN = 250
 
-    A probe node listens ``listen`` seconds on each candidate (participants on
-    localhost answer within milliseconds); candidates are drawn at random, so that
-    sessions started together spread out.
+
+def bound_udp_ports(tables: Sequence[Path] = (Path('/proc/net/udp'), Path('/proc/net/udp6'))
+                    ) -> set[int] | None:
+    """Return the local UDP ports bound on this machine (None if the tables are unreadable)."""
+    ports: set[int] = set()
+    readable = False
+    for table in tables:
+        try:
+            lines = table.read_text(encoding='ascii').splitlines()[1:]
+        except OSError:
+            continue
+        readable = True
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 1 and ':' in fields[1]:
+                ports.add(int(fields[1].rsplit(':', 1)[1], 16))
+    return ports if readable else None
+
+
+def domain_in_use(domain: int, ports: set[int]) -> bool:
+    """Whether a DDS participant of ``domain`` holds one of ``ports`` (its RTPS range)."""
+    first = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
+    return any(first <= port < first + RTPS_DOMAIN_GAIN for port in ports)
+
+
+def free_domain(listen: float = 0.5, attempts: int = 20) -> int:
+    """Find a ROS domain in 1..101 where no other participant runs, for an isolated run.
+
+    A domain is taken when a UDP port of its RTPS range is bound on this machine
+    (``/proc/net/udp``: what a localhost-only participant needs to be discovered at
+    all), which takes a millisecond instead of a probe node's discovery. Where those
+    tables cannot be read, a probe node listens ``listen`` seconds on each candidate
+    (participants on localhost answer within milliseconds). Candidates are drawn at
+    random, so that sessions started together spread out.
     """
+    candidates = random.sample(range(1, 102), k=min(attempts, 101))
+    ports = bound_udp_ports()
+    if ports is not None:
+        for domain in candidates:
+            if not domain_in_use(domain, ports):
+                return domain
+        msg = (f'no free ROS domain among {len(candidates)} tried (each has a DDS '
+               'participant running)')
+        raise ExperimentError(msg)
+    return _probe_free_domain(candidates, listen)
+
+
+def _probe_free_domain(candidates: Sequence[int], listen: float) -> int:
+    """Return the first of ``candidates`` where a probe node sees no other node."""
     import rclpy
 
-    candidates = random.sample(range(1, 102), k=min(attempts, 101))
     for domain in candidates:
         context = rclpy.context.Context()
         rclpy.init(context=context, domain_id=domain)
@@ -356,15 +404,13 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
         Give up after this many seconds of wall time (default: generous, from the
         scenario's duration).
     """
-    import rclpy
-    from dr_common.ros.node_runtime import use_project_dds_profile
-
-    from .monitor import ExperimentMonitor
-
-    use_project_dds_profile()  # this process's monitor, and the nodes it starts
-    mark('dr-experiment', 'rclpy imported')
+    # rclpy and the monitor are imported once the node processes are on their way: their
+    # own imports and start-up then overlap this process's (see below).
+    from dr_common.ros.dds_profile import use_project_dds_profile
 
     from .runner import check_record_fits
+
+    use_project_dds_profile()  # this process's monitor, and the nodes it starts
 
     check_record_fits(scenario)  # the monitor keeps every sample of the run
     if rig is not None:
@@ -386,15 +432,28 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     saved = {key: os.environ.get(key) for key in ('ROS_DOMAIN_ID',
                                                   'ROS_AUTOMATIC_DISCOVERY_RANGE')}
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    context = rclpy.context.Context()
-    rclpy.init(args=ros_args if in_process else None, context=context)
+    context: Any = None
     started = time.monotonic()
     mark('dr-experiment', 'start-up clock started', started)  # startup_time counts from here
     nodes: list[Any] = []
     bridge_active = False
+
+    def make_monitor() -> Any:
+        """rclpy, this process's context and the monitor (first of ``nodes``)."""
+        nonlocal context
+        import rclpy
+
+        from .monitor import ExperimentMonitor
+
+        mark('dr-experiment', 'rclpy imported')
+        context = rclpy.context.Context()
+        rclpy.init(args=ros_args if in_process else None, context=context)
+        made = ExperimentMonitor(graph_scenario, progress=progress, context=context)
+        nodes.insert(0, made)
+        mark('dr-experiment', 'monitor constructed')
+        return made
+
     try:
-        monitor = ExperimentMonitor(graph_scenario, progress=progress, context=context)
-        nodes.append(monitor)
         recorder_parameters = {'bag_path': str(bag), 'overwrite': True,
                                'scenario_file': str(params)} if bag is not None else None
         if recorder_parameters is not None and not in_process and rig is None:
@@ -402,6 +461,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
             # end of this function: no writer is stopped before).
             recorder_parameters['expected_samples'] = scenario.plant.n_samples
         if in_process:
+            monitor = make_monitor()
             if recorder_parameters is not None:
                 nodes.append(_in_process_recorder(context, recorder_parameters))
             nodes.extend(_in_process_nodes(context))
@@ -447,6 +507,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 processes[name] = subprocess.Popen(command, env=env, stdout=log_files[name],
                                                    stderr=subprocess.STDOUT)
             mark('dr-experiment', 'nodes spawned')
+            # Made while the nodes start: the plant waits for the monitor's subscriptions
+            # (lockstep.expected_subscribers), and what the writers sent before the monitor
+            # matched them reaches it all the same (OBSERVER_QOS, transient local).
+            monitor = make_monitor()
         if rig is not None:
             bridge = 'rig_loop' if rig.composed else 'hardware_bridge'
 
@@ -505,7 +569,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
             handle.close()
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        if context is not None:
+            import rclpy
+
+            rclpy.try_shutdown(context=context)
         for key, value in saved.items():
             if value is None:
                 os.environ.pop(key, None)

@@ -27,7 +27,6 @@ from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -171,6 +170,11 @@ def detect_frequency(signal: ArrayLike, sample_rate_hz: float) -> FrequencyEstim
     linear, *_ = np.linalg.lstsq(basis, x, rcond=None)
     start = np.array([*linear, guess])
     scale = np.array([spread, spread, spread, bin_hz])  # typical sizes of the parameters
+    # Imported where it is used: its import (~0.4 s) was most of the supervisor node's
+    # start-up, and a supervisor with a given f^ and no tracking never calls it (the
+    # node imports it before its run when its configuration will: supervisor_node).
+    import scipy.optimize
+
     fit = scipy.optimize.least_squares(
         lambda p: _sine(p, t) - x, start, jac=lambda p: _jacobian(p, t), method='lm',
         x_scale=scale, xtol=1e-15, ftol=1e-15, gtol=1e-15)

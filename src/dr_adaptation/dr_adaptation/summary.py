@@ -17,7 +17,6 @@ from numpy.typing import ArrayLike
 
 from .config import SupervisorConfig
 from .correction import rms
-from .spectrum import correction_interval, coupled_spectrum, settling_time
 from .supervisor import Decision, EventKind, State
 from .tuning import tuned_pair
 
@@ -82,6 +81,10 @@ def window_rms(x_p: np.ndarray, end_sample: int, length: int) -> float:
 def spectrum_summary(plant: PlantSimConfig, gain: float, delay: float, fraction: float,
                      cycles: int, frequency_hz: float) -> dict[str, Any]:
     """Rightmost root of (5) on the real plant, T_s and T_c (29) for one pair."""
+    # Imported here: the experiment's monitor imports this module for its windows
+    # before the run, and the spectrum (scipy.linalg) is needed only at the end.
+    from .spectrum import correction_interval, coupled_spectrum, settling_time
+
     spectrum = coupled_spectrum(plant.primary, plant.absorber, gain, delay)
     root = complex(spectrum.roots[0])
     settle = settling_time(spectrum.spectral_abscissa, fraction)

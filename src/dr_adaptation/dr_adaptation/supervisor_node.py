@@ -63,7 +63,7 @@ from std_srvs.srv import Trigger
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from dr_interfaces.srv import EvaluatePair
 
-from .config import SupervisorConfig
+from .config import SupervisorConfig, TrackingMode
 from .messages import decision_to_status, start_status
 from .supervisor import Decision, EventKind, State, Supervisor
 
@@ -89,6 +89,26 @@ def format_decision(decision: Decision) -> str:
     return text
 
 
+def preload_decision_modules(config: SupervisorConfig) -> list[str]:
+    """Import now what this supervisor's decisions will use; return the module names.
+
+    The core imports scipy only where it is used, so that a process that needs none of
+    it starts quicker. A decision must not pay an import instead (in lockstep the
+    controller waits for it, for ``supervisor_timeout`` at most): the spectrum of (5)
+    (scipy.linalg), which the switch-on and the model check use, always; scipy.optimize
+    when f^ is detected (``nominal.frequency_hz`` 0) or tracked (``tracking.mode``).
+    Before the node subscribes to the samples, so the plant does not start without it.
+    """
+    import importlib
+
+    names = ['dr_adaptation.spectrum']
+    if config.nominal.frequency_hz == 0 or config.tracking.mode is TrackingMode.TRACK:
+        names.append('scipy.optimize')
+    for name in names:
+        importlib.import_module(name)
+    return names
+
+
 #: How many recent decisions :attr:`SupervisorNode.decisions` keeps (hours of them).
 DECISIONS_KEPT = 10_000
 
@@ -112,6 +132,7 @@ class SupervisorNode(Node):
         self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
+        preload_decision_modules(self.config)
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
         wall_timer(self, 0.1, self._watch_request)

@@ -48,7 +48,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 from .frequency import FrequencyError, detect_frequency
@@ -160,6 +159,8 @@ def estimate_chirp(signal: ArrayLike, sample_rate_hz: float,
         spread = max(float(np.max(np.abs(x - x.mean()))), 1e-300)
         duration = n / sample_rate_hz
         scale = np.array([spread, spread, spread, 1.0 / duration, 1.0 / duration**2])
+        import scipy.optimize  # where it is used: see detect_frequency
+
         fit = scipy.optimize.least_squares(
             lambda p: _chirp(p, t)[0] - x, start, jac=lambda p: _chirp(p, t)[1], method='lm',
             x_scale=scale, xtol=1e-12, ftol=1e-12, gtol=1e-12)
@@ -263,6 +264,8 @@ class PhasorModel(NamedTuple):
         start = np.array([self.stiffness, self.mass, self.damping, self.delay])
         scale = np.array([max(abs(self.stiffness), 1.0), self.mass_std,
                           max(abs(self.damping), 1e-3), self.delay_std])
+        import scipy.optimize  # where it is used: see detect_frequency
+
         fit = scipy.optimize.least_squares(residuals, start, x_scale=scale, method='lm',
                                            xtol=1e-14, ftol=1e-14, gtol=1e-14)
         stiffness, mass, damping, delay = (float(v) for v in fit.x)

@@ -78,7 +78,6 @@ from enum import Enum
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .config import ExcitationConfig, PlantSimConfig
@@ -161,6 +160,18 @@ def split_extra_delay(extra_delay: float, sample_period: float) -> tuple[int, fl
     return whole, remainder
 
 
+def _expm(a: FloatArray) -> FloatArray:
+    """``scipy.linalg.expm(a)``; scipy.linalg is imported on first use.
+
+    Its import is the largest part of a plant process's start-up (~0.3 s), and the
+    modules that only import this one (the offline tools before a run) need none of it.
+    """
+    import scipy.linalg
+
+    result: FloatArray = scipy.linalg.expm(a)
+    return result
+
+
 def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArray:
     """Top-right block of ``expm([[a, b], [0, c]] h)``: int_0^h e^{a (h-s)} b e^{c s} ds."""
     n, p = b.shape
@@ -168,7 +179,7 @@ def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArr
     block[:n, :n] = a
     block[:n, n:] = b
     block[n:, n:] = c
-    result: FloatArray = scipy.linalg.expm(block * h)[:n, n:]
+    result: FloatArray = _expm(block * h)[:n, n:]
     return result
 
 
@@ -199,7 +210,7 @@ def force_inputs(
     if delay_fraction == 0.0:
         return np.zeros_like(late), late
     early_start = _van_loan(a, column, zero, delay_fraction)[:, 0]
-    early = scipy.linalg.expm(a * (sample_period - delay_fraction)) @ early_start
+    early = _expm(a * (sample_period - delay_fraction)) @ early_start
     return early, late
 
 
@@ -287,7 +298,7 @@ def sampled_map(config: PlantSimConfig, basis: ExcitationBasis | None = None) ->
     ss = state_space(second_order_model(config.primary, config.absorber))
     period = config.sample_period
     whole, remainder = split_extra_delay(config.actuator.extra_delay, period)
-    transition = scipy.linalg.expm(ss.a * period)
+    transition = _expm(ss.a * period)
     early, late = force_inputs(ss.a, ss.b_u, period, remainder)
     if basis is ExcitationBasis.OSCILLATOR:
         omega = 2.0 * math.pi * excitation.frequency_hz
@@ -410,7 +421,7 @@ def interval_response(a: FloatArray, b_f: FloatArray, amplitude: float,
         derivs = profile.derivatives(np.array([left, right]), segment)
         data = _hermite_data(amplitude, PhaseDerivatives(*(d[0] for d in derivs)),
                              PhaseDerivatives(*(d[1] for d in derivs)), h)
-        response = scipy.linalg.expm(a * h) @ response + hermite_input(a, b_f, h) @ data
+        response = _expm(a * h) @ response + hermite_input(a, b_f, h) @ data
     return response
 
 

@@ -26,7 +26,6 @@ from dr_common.startup_trace import mark
 
 from ..scenario import ScenarioError, load_scenario
 from .common import fail, nominal_sets, output_dir
-from .report_text import write_results
 
 if TYPE_CHECKING:
     from ..experiment import Progress
@@ -173,7 +172,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'dr-experiment: {result.monitor_gap}; the summary is made from the bag, '
               'which holds every sample, command and decision')
         record = whole
+    # Imported after the run: nothing of it is needed before the nodes start.
     from ..verdict import control_failures, scheduled_dr_on_sample
+    from .report_text import write_results
 
     failures = control_failures(record, scheduled_dr_on_sample(
         scenario.supervisor, scenario.plant.n_samples))

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import difflib
 import gc
-import os
 import sys
-from collections.abc import Callable, MutableMapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import rclpy
@@ -26,6 +25,8 @@ from rclpy.task import Future
 from rclpy.timer import Timer
 
 from dr_common.parameters import ROS_STANDARD_PARAMETERS, ParameterError
+from dr_common.ros.dds_profile import DDS_PROFILES as DDS_PROFILES  # re-exported
+from dr_common.ros.dds_profile import use_project_dds_profile as use_project_dds_profile
 from dr_common.ros.parameters import unknown_overrides
 from dr_common.startup_trace import mark
 
@@ -110,23 +111,6 @@ def spin_until_finished(executor: Executor, nodes: Sequence[Node],
     if message:
         print(message, file=sys.stderr if code else sys.stdout, flush=True)
     return code
-
-
-#: The project's Fast DDS participant defaults (a 3 s lease: see the file).
-DDS_PROFILES = Path(__file__).with_name('fastdds_profiles.xml')
-
-
-def use_project_dds_profile(environ: MutableMapping[str, str] = os.environ) -> bool:
-    """Point Fast DDS at :data:`DDS_PROFILES` unless the user chose a profile or rmw.
-
-    Must run before ``rclpy.init``: it sets ``FASTRTPS_DEFAULT_PROFILES_FILE`` in
-    ``environ`` (and so for the processes started from here). Returns whether it did.
-    """
-    rmw = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    if not rmw.startswith('rmw_fastrtps') or 'FASTRTPS_DEFAULT_PROFILES_FILE' in environ:
-        return False
-    environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(DDS_PROFILES)
-    return True
 
 
 class NodeSetupError(RuntimeError):

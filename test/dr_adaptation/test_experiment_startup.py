@@ -1,0 +1,127 @@
+"""What the main job's quicker start-up rests on (bench/bench_startup.py measures it).
+
+* The free ROS domain is found from the bound UDP ports (no probe node): a domain with
+  a live participant is never chosen.
+* The supervisor node imports before the run whatever its decisions will use, so no
+  decision pays an import (the lockstep controller waits for each one): checked by
+  running the supervisor's decisions (the offline runner) after the preload and
+  looking at what got imported meanwhile.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from dr_adaptation.experiment import (
+    RTPS_DOMAIN_GAIN,
+    RTPS_PORT_BASE,
+    bound_udp_ports,
+    domain_in_use,
+    free_domain,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_domain_in_use_is_the_rtps_port_range_of_the_domain():
+    first = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * 42  # 17900, as DDSI-RTPS maps domain 42
+    assert first == 17900
+    assert domain_in_use(42, {first}) and domain_in_use(42, {first + 249})
+    assert not domain_in_use(42, {first - 1, first + 250})
+    assert not domain_in_use(41, {first}) and domain_in_use(43, {first + 250})
+
+
+def test_bound_udp_ports_sees_a_socket_of_this_process(tmp_path):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', 0))
+        port = sock.getsockname()[1]
+        ports = bound_udp_ports()
+        assert ports is not None and port in ports
+    assert bound_udp_ports((tmp_path / 'none',)) is None  # unreadable: the probe decides
+
+
+def test_free_domain_skips_every_domain_with_a_bound_rtps_port():
+    # Hold one port of every domain but three: only those can be chosen.
+    free = {7, 58, 77}
+    held = []
+    try:
+        for domain in range(1, 102):
+            if domain in free:
+                continue
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            port = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain + 200  # no DDS port of ours
+            try:
+                sock.bind(('127.0.0.1', port))
+            except OSError:
+                sock.close()  # taken already: the domain is in use anyway
+                continue
+            held.append(sock)
+        # (A domain whose port was bound already is in use by someone else: not chosen.)
+        chosen = {free_domain(attempts=101) for _ in range(20)}
+        assert chosen and chosen <= free
+    finally:
+        for sock in held:
+            sock.close()
+
+
+@pytest.mark.ros
+def test_a_live_participant_makes_its_domain_taken():
+    rclpy = pytest.importorskip('rclpy')
+    domain = free_domain()
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node('participant_under_test', context=context)
+        ports = bound_udp_ports()
+        assert ports is not None and domain_in_use(domain, ports)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+PRELOAD_CHECK = textwrap.dedent("""
+    import json, sys
+    from dr_adaptation.runner import run_scenario
+    from dr_adaptation.scenario import load_scenario
+    from dr_adaptation.supervisor_node import preload_decision_modules
+
+    scenario = load_scenario(sys.argv[1], sys.argv[3:])
+    preloaded = preload_decision_modules(scenario.supervisor) if sys.argv[2] == 'yes' else []
+    before = set(sys.modules)
+    record = run_scenario(scenario)
+    during = sorted(name for name in set(sys.modules) - before
+                    if name.startswith(('scipy', 'dr_adaptation.spectrum')))
+    print(json.dumps({'preloaded': preloaded, 'during': during,
+                      'decisions': len(record.decisions)}))
+""")
+
+
+def _imports_during_decisions(preload: bool, *overrides: str) -> dict:
+    result = subprocess.run(
+        [sys.executable, '-c', PRELOAD_CHECK, str(ROOT / 'config' / 'paper_sim.yaml'),
+         'yes' if preload else 'no', 'plant_sim.duration=16.0', *overrides],
+        capture_output=True, text=True, timeout=300, check=False)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(('overrides', 'needed'), [
+    ((), 'dr_adaptation.spectrum'),  # the default: f^ given (the spectrum at the switch-on)
+    (('adaptation_supervisor.nominal.frequency_hz=0.0',), 'scipy.optimize'),  # f^ detected
+    (('adaptation_supervisor.tracking.mode=track',), 'scipy.optimize'),  # f^ tracked
+], ids=['default', 'detected', 'tracked'])
+def test_no_decision_imports_what_the_preload_did_not(overrides, needed):
+    pytest.importorskip('rclpy')
+    without = _imports_during_decisions(False, *overrides)
+    # The check can fail: without the preload the decisions import it themselves.
+    assert needed in without['during'], without
+    preloaded = _imports_during_decisions(True, *overrides)
+    assert preloaded['decisions'] == without['decisions'] > 2
+    assert preloaded['during'] == [], preloaded
