@@ -121,10 +121,16 @@ def spans(run: dict[str, Any]) -> dict[str, float]:
             rows[name] = b - a
 
     tool = 'dr-experiment'
-    between('command -> tool imports done', 'command', (tool, 'imports done'))
-    between('  -> scenario loaded', (tool, 'imports done'), (tool, 'scenario loaded'))
-    between('  -> rclpy imported', (tool, 'scenario loaded'), (tool, 'rclpy imported'))
-    between('  -> free domain chosen', (tool, 'rclpy imported'), (tool, 'domain chosen'))
+    # The tool's own steps, in the order of its marks (a revision that imports rclpy
+    # before choosing the domain has its rows in that order).
+    steps = sorted((run[(tool, event)], event) for event in (
+        'imports done', 'scenario loaded', 'rclpy imported', 'domain chosen',
+        'nodes spawned', 'monitor constructed') if (tool, event) in run)
+    previous: Any = 'command'
+    for _, event in steps:
+        between(f'tool: {"command" if previous == "command" else previous[1]} -> {event}',
+                previous, (tool, event))
+        previous = (tool, event)
     between('command -> nodes spawned', 'command', (tool, 'nodes spawned'))
     for name in NODES:
         spawn = (tool, f'spawn {name}')

@@ -167,15 +167,6 @@ class RecorderNode(Node):
                 msg = f'scenario_file {scenario_file}: cannot read it ({err.strerror})'
                 raise ValueError(msg) from err
         self._names = {graph: self.resolve_topic_name(graph) for graph in SUBSCRIPTIONS}
-        specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
-        version = software_version()
-        self.writer = BagWriter(
-            bag_path, specs, storage=storage, overwrite=config.overwrite, merge=config.merge,
-            custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
-            min_free_bytes=int(config.min_free_mb * 2**20))
-        write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
-                         extra={'scenario_source': scenario_file or None,
-                                'flush_period': self.flush_period, 'storage': storage})
         self._flush_ns = round(self.flush_period * 1e9)
         self._newest = 0
         self._first_sample = self._last_sample = -1
@@ -186,10 +177,22 @@ class RecorderNode(Node):
         self._closed = False
         # Observer QoS (transient local): what a writer sent before it matched this
         # reader still arrives, so every topic is subscribed at once (the reader-first
-        # race, dr_common.ros.topics).
+        # race, dr_common.ros.topics). Subscribed before the bag is opened: the writers
+        # (the plant waits for this reader) need not wait for the typestore and the
+        # files, and what arrives meanwhile waits in the readers' history (no callback
+        # runs before this constructor has returned and the node spins).
         self._recorded: dict[str, Any] = {}
         for graph in SUBSCRIPTIONS:
             self._subscribe(graph)
+        specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
+        version = software_version()
+        self.writer = BagWriter(
+            bag_path, specs, storage=storage, overwrite=config.overwrite, merge=config.merge,
+            custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
+            min_free_bytes=int(config.min_free_mb * 2**20))
+        write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
+                         extra={'scenario_source': scenario_file or None,
+                                'flush_period': self.flush_period, 'storage': storage})
         period = min(0.05, self.flush_period / 4)
         wall_timer(self, period, self._on_timer)
         self.get_logger().info(

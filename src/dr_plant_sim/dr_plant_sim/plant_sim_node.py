@@ -53,6 +53,10 @@ from .sampled import Measurement, SampledPlant
 EXIT_COMMAND_TIMEOUT = 3
 #: Exit code of a run whose peers never showed up.
 EXIT_START_TIMEOUT = 4
+#: [s] wall time between two looks for the peers before the run (then, in lockstep, for
+#: a late command and the readers' acknowledgements): the start follows the last peer's
+#: match within this.
+WATCH_PERIOD_S = 0.01
 #: [s] a finished lockstep plant waits for its readers to acknowledge every sample
 #: before it exits (its samples are gone with it). A dead reader leaves the graph within
 #: the DDS lease (3 s with the project's profile), so this only waits for live readers
@@ -68,10 +72,10 @@ class PlantSimNode(Node):
         self.config = declare_model(self, PlantSimConfig,
                                     read_only=tuple(model_defaults(PlantSimConfig)))
         config = self.config
-        self.plant = SampledPlant(config)
-        self.n_samples = self.plant.n_samples
         self.rate = config.sample_rate_hz
         lockstep = config.mode == 'lockstep'
+        # The topics first, then the plant (its discretisation, scipy's expm): the peers
+        # discover these endpoints meanwhile. No callback runs before the node spins.
         self._publisher = self.create_publisher(
             DisplacementSample, DISPLACEMENTS, SAMPLE_QOS if lockstep else REALTIME_QOS)
         self._clock_publisher = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
@@ -79,6 +83,8 @@ class PlantSimNode(Node):
             ActuationCommand, ACTUATION,
             self._on_command_lockstep if lockstep else self._on_command_realtime, LOOP_QOS,
             raw=True)
+        self.plant = SampledPlant(config)
+        self.n_samples = self.plant.n_samples
         self._lockstep = LockstepStepper(self.plant)
         self._realtime = RealtimeStepper(self.plant)
         self._started = False
@@ -88,11 +94,11 @@ class PlantSimNode(Node):
         self._finished_at: float | None = None
         self._reported = False
         if lockstep:
-            wall_timer(self, 0.05, self._lockstep_watch)
+            wall_timer(self, WATCH_PERIOD_S, self._lockstep_watch)
         else:
             self._t0 = 0.0
             self._timer: Timer | None = None
-            wall_timer(self, 0.05, self._realtime_start)
+            wall_timer(self, WATCH_PERIOD_S, self._realtime_start)
             wall_timer(self, 1.0, self._report)
         self.get_logger().info(
             f'{config.mode} plant: {self.n_samples} samples at {self.rate:g} Hz, '

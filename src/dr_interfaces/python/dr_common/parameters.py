@@ -13,6 +13,7 @@ import enum
 import functools
 import inspect
 import re
+import sys
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -67,9 +68,8 @@ def field_comments(model: type[BaseModel]) -> dict[str, str]:
     for klass in reversed(model.__mro__):
         if not (isinstance(klass, type) and issubclass(klass, BaseModel)) or klass is BaseModel:
             continue
-        try:
-            lines = inspect.getsource(klass).splitlines()
-        except (OSError, TypeError):
+        lines = class_source_lines(klass)
+        if lines is None:
             continue
         pending: list[str] = []
         for line in lines[1:]:
@@ -92,6 +92,40 @@ def field_comments(model: type[BaseModel]) -> dict[str, str]:
 
 
 _FIELD_LINE = re.compile(r'^    (\w+)\s*:')
+
+
+@functools.cache
+def _file_lines(filename: str) -> list[str]:
+    with open(filename, encoding='utf-8') as handle:  # noqa: PTH123 -- as linecache reads
+        return handle.read().splitlines(keepends=True)
+
+
+def class_source_lines(klass: type) -> list[str] | None:
+    """Return the source lines of a class, as ``inspect.getsource(klass).splitlines()``.
+
+    Found as a top-level ``class Name`` line of its module's file, the block read from
+    there as :mod:`inspect` reads it (:func:`inspect.getblock`); other classes (nested,
+    defined twice, no file) go to :func:`inspect.getsource` itself, which parses the
+    whole module for each class: that was ~60 ms of each node's start-up. None if the
+    source cannot be had.
+    """
+    module = sys.modules.get(klass.__module__)
+    filename = getattr(module, '__file__', None)
+    if filename and klass.__qualname__ == klass.__name__ and filename.endswith('.py'):
+        try:
+            lines = _file_lines(filename)
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        header = re.compile(rf'class {re.escape(klass.__name__)}\b')
+        starts = [number for number, line in enumerate(lines) if header.match(line)]
+        decorated = bool(starts) and starts[0] > 0 and lines[starts[0] - 1].startswith('@')
+        if len(starts) == 1 and not decorated:  # (inspect starts at a decorator)
+            block = inspect.getblock(lines[starts[0]:])
+            return ''.join(block).splitlines()
+    try:
+        return inspect.getsource(klass).splitlines()
+    except (OSError, TypeError):
+        return None
 
 
 def _walk(model: type[BaseModel],
