@@ -6,6 +6,8 @@
   decision pays an import (the lockstep controller waits for each one): checked by
   running the supervisor's decisions (the offline runner) after the preload and
   looking at what got imported meanwhile.
+* The environment that spares each node process pydantic's plugin scan loads the same
+  plugins (none).
 """
 
 from __future__ import annotations
@@ -125,3 +127,26 @@ def test_no_decision_imports_what_the_preload_did_not(overrides, needed):
     preloaded = _imports_during_decisions(True, *overrides)
     assert preloaded['decisions'] == without['decisions'] > 2
     assert preloaded['during'] == [], preloaded
+
+
+PLUGINS = ('from pydantic.plugin._loader import get_plugins; '
+           'import dr_plant_sim.config; print(sorted(map(repr, get_plugins())))')
+
+
+def test_the_quicker_start_environment_loads_the_same_pydantic_plugins():
+    from dr_adaptation.experiment import quicker_start_environment
+
+    assert quicker_start_environment({'PYDANTIC_DISABLE_PLUGINS': ''}) == {}  # the user's
+    extra = quicker_start_environment({})
+    assert set(extra) <= {'PYDANTIC_DISABLE_PLUGINS'}
+    plugins = [subprocess.run([sys.executable, '-c', PLUGINS], env=env, capture_output=True,
+                              text=True, check=True).stdout
+               for env in (_without_plugin_setting(), {**_without_plugin_setting(), **extra})]
+    assert plugins[0] == plugins[1]
+
+
+def _without_plugin_setting() -> dict[str, str]:
+    import os
+
+    return {key: value for key, value in os.environ.items()
+            if key != 'PYDANTIC_DISABLE_PLUGINS'}

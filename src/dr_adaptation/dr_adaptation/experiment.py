@@ -18,7 +18,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -343,6 +343,21 @@ def _probe_free_domain(candidates: Sequence[int], listen: float) -> int:
     raise ExperimentError(msg)
 
 
+def quicker_start_environment(environ: Mapping[str, str] = os.environ) -> dict[str, str]:
+    """Return the variables that start the node processes quicker and change nothing else.
+
+    ``PYDANTIC_DISABLE_PLUGINS``, when no pydantic plugin is installed (no ``pydantic``
+    entry point) and the user did not set it: each process would otherwise scan the
+    metadata of every installed distribution for plugins (~30-60 ms of its start-up,
+    with the ~200 of a ROS venv), to find none.
+    """
+    if 'PYDANTIC_DISABLE_PLUGINS' in environ:
+        return {}
+    from importlib.metadata import entry_points
+
+    return {} if entry_points(group='pydantic') else {'PYDANTIC_DISABLE_PLUGINS': '__all__'}
+
+
 def _executable(package: str, name: str) -> str:
     """Return the console script next to this interpreter, else the ament install's."""
     beside = Path(sys.executable).with_name(name)
@@ -424,7 +439,8 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     mark('dr-experiment', 'domain chosen')
     if timeout is None:
         timeout = 120.0 + 10.0 * scenario.plant.duration
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               **quicker_start_environment())
     ros_args = ['--ros-args', '--params-file', str(params)]
     processes: dict[str, subprocess.Popen[bytes]] = {}
     log_files: dict[str, IO[bytes]] = {}
