@@ -43,6 +43,7 @@ from typing import Annotated, Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from dr_common.parameters import Frozen
 from dr_common.ros.node_runtime import (
     make_executor,
     request_exit,
@@ -61,7 +62,6 @@ from dr_common.ros.topics import (
 )
 from dr_common.startup_trace import mark
 from dr_common.wire import decode_actuation, decode_displacement
-from dr_plant_sim.config import Frozen
 from pydantic import Field
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node

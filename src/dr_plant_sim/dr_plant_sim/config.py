@@ -15,18 +15,13 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from dr_common.parameters import Frozen as Frozen  # the models' base, re-exported
+from pydantic import Field, field_validator, model_validator
 
 #: A finite float (NaN and +-inf rejected).
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-
-
-class Frozen(BaseModel):
-    """Base of all configuration models: immutable, no unknown fields."""
-
-    model_config = ConfigDict(frozen=True, extra='forbid')
 
 
 class ChainConfig(Frozen):

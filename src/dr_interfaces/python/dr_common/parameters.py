@@ -18,10 +18,20 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 from pydantic.fields import FieldInfo
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
+
+
+class Frozen(BaseModel):
+    """Base of all configuration models: immutable, no unknown fields.
+
+    Here, not beside the plant's models (:mod:`dr_plant_sim.config` re-exports it), so
+    that a node with a model of its own (the recorder) does not build the plant's.
+    """
+
+    model_config = ConfigDict(frozen=True, extra='forbid')
 
 
 class ParameterError(ValueError):
