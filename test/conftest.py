@@ -49,11 +49,11 @@ def _use_the_project_dds_profile() -> None:
 
 
 def _session_domain() -> int:
-    """Pick a ROS domain where no other node is seen (probed), else one from the pid.
+    """Pick a ROS domain where no other participant runs, else one from the pid.
 
     Two sessions on one machine would share a pid-derived domain about once in 101;
-    the probe (dr_adaptation.experiment.free_domain, localhost only) sees the other
-    session's nodes and moves on. Without rclpy (the ROS-free tests) the pid decides.
+    dr_adaptation.experiment.free_domain sees the other session's participants (their
+    bound RTPS ports) and moves on. If it fails, the pid decides.
     """
     try:
         from dr_adaptation.experiment import free_domain

@@ -69,7 +69,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='run all nodes in this process on one executor')
     parser.add_argument('--domain-id', type=int, default=None,
                         help='ROS domain of the run '
-                             '(default: one in 1..101 where no node is seen)')
+                             '(default: one in 1..101 where no other DDS participant runs)')
     parser.add_argument('--no-plots', action='store_true', help='write summary.json only')
     parser.add_argument('--no-record', action='store_true',
                         help='no bag (and so no report from it)')
