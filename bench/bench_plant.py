@@ -43,6 +43,7 @@ from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
+import scipy.linalg  # noqa: E402, F401 -- before any timing: the core imports it on first use
 from dr_controller.delay_law import (  # noqa: E402
     BatchDelayBuffer,
     DelayedFeedbackController,

@@ -33,6 +33,8 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import scipy.linalg  # noqa: E402, F401 -- before any timing: the core imports them on
+import scipy.optimize  # noqa: E402, F401 -- first use
 import yaml  # noqa: E402
 
 HERE = Path(__file__).resolve().parent

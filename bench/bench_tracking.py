@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.optimize  # noqa: F401 -- before any timing: the core imports it on first use
 from dr_adaptation.runner import run_scenario
 from dr_adaptation.scenario import load_scenario
 from dr_adaptation.spectrum import coupled_spectrum

@@ -91,10 +91,10 @@ PRELOAD_CHECK = textwrap.dedent("""
     import json, sys
     from dr_adaptation.runner import run_scenario
     from dr_adaptation.scenario import load_scenario
-    from dr_adaptation.supervisor_node import preload_decision_modules
+    from dr_adaptation.supervisor import import_decision_modules
 
     scenario = load_scenario(sys.argv[1], sys.argv[3:])
-    preloaded = preload_decision_modules(scenario.supervisor) if sys.argv[2] == 'yes' else []
+    preloaded = import_decision_modules(scenario.supervisor) if sys.argv[2] == 'yes' else []
     before = set(sys.modules)
     record = run_scenario(scenario)
     during = sorted(name for name in set(sys.modules) - before
@@ -113,14 +113,12 @@ def _imports_during_decisions(preload: bool, *overrides: str) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.ros
 @pytest.mark.parametrize(('overrides', 'needed'), [
     ((), 'dr_adaptation.spectrum'),  # the default: f^ given (the spectrum at the switch-on)
     (('adaptation_supervisor.nominal.frequency_hz=0.0',), 'scipy.optimize'),  # f^ detected
     (('adaptation_supervisor.tracking.mode=track',), 'scipy.optimize'),  # f^ tracked
 ], ids=['default', 'detected', 'tracked'])
 def test_no_decision_imports_what_the_preload_did_not(overrides, needed):
-    pytest.importorskip('rclpy')
     without = _imports_during_decisions(False, *overrides)
     # The check can fail: without the preload the decisions import it themselves.
     assert needed in without['during'], without
@@ -150,3 +148,29 @@ def _without_plugin_setting() -> dict[str, str]:
 
     return {key: value for key, value in os.environ.items()
             if key != 'PYDANTIC_DISABLE_PLUGINS'}
+
+
+NODE_CHECK = """
+import sys
+import rclpy
+from dr_adaptation.supervisor_node import SupervisorNode
+
+rclpy.init(args=['supervisor', '--ros-args', '--params-file', sys.argv[1], *sys.argv[2:]])
+before = 'dr_adaptation.spectrum' in sys.modules, 'scipy.optimize' in sys.modules
+node = SupervisorNode()
+print(before, ('dr_adaptation.spectrum' in sys.modules, 'scipy.optimize' in sys.modules))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(('arguments', 'optimize'), [
+    ((), False), (('-p', 'nominal.frequency_hz:=0.0'), True)], ids=['default', 'detected'])
+def test_the_supervisor_node_has_its_decisions_modules_once_constructed(arguments, optimize):
+    pytest.importorskip('rclpy')
+    result = subprocess.run(
+        [sys.executable, '-c', NODE_CHECK, str(ROOT / 'config' / 'paper_sim.yaml'),
+         *arguments], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip().splitlines()[-1] == f'(False, False) (True, {optimize})'

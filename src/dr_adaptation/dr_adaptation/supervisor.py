@@ -156,6 +156,32 @@ def nominal_model_abscissa(primary: PrimaryConfig, absorber: AbsorberConfig, gai
         return None
 
 
+def decision_modules(config: SupervisorConfig) -> tuple[str, ...]:
+    """Return the modules the decisions of a supervisor with ``config`` import on first use.
+
+    scipy is imported only where it is used (a process that needs none of it starts
+    quicker): the spectrum of (5) (scipy.linalg), which the switch-on and the model
+    check use, always; scipy.optimize when f^ is detected (``nominal.frequency_hz`` 0)
+    or tracked (``tracking.mode``). What must not pay the import inside a decision
+    imports these first (the supervisor node before its run, dr-simulate before its
+    clock starts).
+    """
+    names = ['dr_adaptation.spectrum']
+    if config.nominal.frequency_hz == 0 or config.tracking.mode is TrackingMode.TRACK:
+        names.append('scipy.optimize')
+    return tuple(names)
+
+
+def import_decision_modules(config: SupervisorConfig) -> tuple[str, ...]:
+    """Import :func:`decision_modules` of ``config`` now; return their names."""
+    import importlib
+
+    names = decision_modules(config)
+    for name in names:
+        importlib.import_module(name)
+    return names
+
+
 #: After this many steps undone in a row the supervisor takes no more steps (holds).
 MAX_REVERTS_IN_A_ROW = 2
 #: Tracking on the excitation: the newest quarter of the window and the whole window

@@ -63,9 +63,9 @@ from std_srvs.srv import Trigger
 from dr_interfaces.msg import AdaptationStatus, DisplacementSample
 from dr_interfaces.srv import EvaluatePair
 
-from .config import SupervisorConfig, TrackingMode
+from .config import SupervisorConfig
 from .messages import decision_to_status, start_status
-from .supervisor import Decision, EventKind, State, Supervisor
+from .supervisor import Decision, EventKind, State, Supervisor, import_decision_modules
 
 
 def _parameter(name: str, value: float | bool | int) -> ParameterMsg:
@@ -87,26 +87,6 @@ def format_decision(decision: Decision) -> str:
                  f'g = {decision.gain:.6g} N/m, tau = {decision.delay * 1e3:.6g} ms, '
                  f'RMS(x_p) = {decision.rms_x_p:.3g} m')
     return text
-
-
-def preload_decision_modules(config: SupervisorConfig) -> list[str]:
-    """Import now what this supervisor's decisions will use; return the module names.
-
-    The core imports scipy only where it is used, so that a process that needs none of
-    it starts quicker. A decision must not pay an import instead (in lockstep the
-    controller waits for it, for ``supervisor_timeout`` at most): the spectrum of (5)
-    (scipy.linalg), which the switch-on and the model check use, always; scipy.optimize
-    when f^ is detected (``nominal.frequency_hz`` 0) or tracked (``tracking.mode``).
-    Before the node subscribes to the samples, so the plant does not start without it.
-    """
-    import importlib
-
-    names = ['dr_adaptation.spectrum']
-    if config.nominal.frequency_hz == 0 or config.tracking.mode is TrackingMode.TRACK:
-        names.append('scipy.optimize')
-    for name in names:
-        importlib.import_module(name)
-    return names
 
 
 #: How many recent decisions :attr:`SupervisorNode.decisions` keeps (hours of them).
@@ -132,7 +112,10 @@ class SupervisorNode(Node):
         self._queue: deque[Decision] = deque()  # decisions waiting for a pair change's answer
         self._in_flight: tuple[Decision, float] | None = None
         self._start()
-        preload_decision_modules(self.config)
+        # Before the run, what its decisions import on first use (in lockstep the
+        # controller waits for each decision, supervisor_timeout at most); before the
+        # samples' subscription, so the plant does not start without it.
+        import_decision_modules(self.config)
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
         wall_timer(self, 0.1, self._watch_request)
