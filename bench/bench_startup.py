@@ -60,6 +60,23 @@ def export_revision(revision: str, into: Path) -> Path:
     return into
 
 
+def stale_bytecode(tree: Path) -> tuple[int, int]:
+    """(modules of ``tree``/src without fresh bytecode, modules): what a process compiles.
+
+    Where ``PYTHONDONTWRITEBYTECODE`` is set, Python never writes it: each process
+    compiles every such module it imports (scripts/setup.sh byte-compiles src/).
+    """
+    import importlib.util
+
+    sources = [path for path in (tree / 'src').rglob('*.py') if 'test' not in path.parts]
+    stale = 0
+    for path in sources:
+        cached = Path(importlib.util.cache_from_source(str(path)))
+        if not cached.exists() or cached.stat().st_mtime < path.stat().st_mtime:
+            stale += 1
+    return stale, len(sources)
+
+
 def log_lines(path: Path) -> list[tuple[float, str]]:
     """(system time, text) of each rcutils log line of a node's log."""
     lines = []
@@ -211,6 +228,9 @@ def main() -> int:
     parser.add_argument('--duration', type=float, default=10.0,
                         help='plant_sim.duration of the runs [s]')
     parser.add_argument('--no-record', action='store_true', help='no recorder (--no-record)')
+    parser.add_argument('--compile-baseline', action='store_true',
+                        help="byte-compile the baseline's src/ (as scripts/setup.sh now does "
+                        'for the working tree); default: as exported, no bytecode')
     args = parser.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix='dr-startup-'))
@@ -222,10 +242,17 @@ def main() -> int:
         (f'working tree ({head}{", modified" if dirty else ""})', None, ROOT)]
     if args.baseline is not None:
         tree = export_revision(args.baseline, work / 'baseline')
+        if args.compile_baseline:
+            subprocess.run([sys.executable, '-m', 'compileall', '-q', str(tree / 'src')],
+                           check=True, capture_output=True)
         variants.append((f'baseline {args.baseline}', tree, tree))
     print(f'bench_startup: {args.scenario}, duration {args.duration:g} s, '
           f'{"no recorder" if args.no_record else "with the recorder"}, {args.runs} runs '
           f'per variant, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}')
+    print(f'  PYTHONDONTWRITEBYTECODE={os.environ.get("PYTHONDONTWRITEBYTECODE", "")!r}; '
+          + '; '.join(f'{label}: {stale} of {total} modules of src/ without fresh bytecode'
+                      for label, _, base in variants
+                      for stale, total in [stale_bytecode(base)]))
     results: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in variants}
     for index in range(args.runs):
         for number, (label, tree, base) in enumerate(variants):

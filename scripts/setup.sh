@@ -11,7 +11,8 @@
 #      resolve to src/, so edits need no re-run) with their console scripts in
 #      .venv/bin, and their share/ files (package.xml, ament index marker,
 #      config/*.yaml) into the venv; puts dr_common (src/dr_interfaces/python, which
-#      a colcon build installs with dr_interfaces) on the venv's path, editable too.
+#      a colcon build installs with dr_interfaces) on the venv's path, editable too;
+#      byte-compiles src/ (as pip does for what it installs).
 #
 # Idempotent: steps 4-6 are skipped when a stamp file in the venv matches the hash
 # of their inputs, so a second run with nothing changed does no pip and no cmake.
@@ -262,5 +263,11 @@ if [ "$(cat "$DR_COMMON_PTH" 2>/dev/null || true)" != "$ROOT/src/dr_interfaces/p
     printf '%s\n' "$ROOT/src/dr_interfaces/python" >"$DR_COMMON_PTH"
     echo "[setup $STEP/$NSTEPS]   dr_common: $DR_COMMON_PTH -> src/dr_interfaces/python"
 fi
+# The sources' bytecode (not stamped: compileall rewrites only what changed). pip does
+# not byte-compile editable installs; where PYTHONDONTWRITEBYTECODE is set, every process
+# would otherwise compile each module of src/ it imports, at each start (0.05-0.1 s of CPU
+# per node process of the main job: bench/bench_startup.py).
+"$VENV_PY" -m compileall -q "$ROOT/src" >"$LOG_DIR/compileall.log" 2>&1 ||
+    die "byte-compiling src/ failed (log: $LOG_DIR/compileall.log)."
 
 echo "[setup] done in $((SECONDS - T_START)) s: $VENV"
