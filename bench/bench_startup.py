@@ -156,10 +156,11 @@ def spans(run: dict[str, Any]) -> dict[str, float]:
                 (name, 'rclpy initialised'))
         between(f'{name}: rclpy.init -> constructed', (name, 'rclpy initialised'),
                 (name, 'nodes constructed'))
-    constructed = [run[(name, 'nodes constructed')] for name in NODES
+    spawned = [name for name in NODES if (tool, f'spawn {name}') in run]
+    constructed = [run[(name, 'nodes constructed')] for name in spawned
                    if (name, 'nodes constructed') in run]
     matched = run.get(('plant_sim', 'peers matched'))
-    if len(constructed) == len(NODES) and matched is not None:
+    if spawned and len(constructed) == len(spawned) and matched is not None:
         rows['last constructed -> peers matched'] = matched - max(constructed)
     between('peers matched -> first sample', ('plant_sim', 'peers matched'),
             (tool, 'first sample'))
@@ -189,8 +190,8 @@ def spans(run: dict[str, Any]) -> dict[str, float]:
     for name, key in cpu_rows:
         if key in run:
             rows[name] = run[key]
-    keys = [('cpu', name, 'nodes constructed') for name in NODES]
-    if all(key in run for key in keys) and ('cpu', tool, 'first sample') in run:
+    keys = [('cpu', name, 'nodes constructed') for name in spawned]
+    if spawned and all(key in run for key in keys) and ('cpu', tool, 'first sample') in run:
         rows['CPU all processes: constructed + tool at first sample'] = sum(
             run[key] for key in keys) + run[('cpu', tool, 'first sample')]
     return rows
