@@ -98,7 +98,7 @@ class PlantSimNode(Node):
         else:
             self._t0 = 0.0
             self._timer: Timer | None = None
-            wall_timer(self, WATCH_PERIOD_S, self._realtime_start)
+            self._start_timer = wall_timer(self, WATCH_PERIOD_S, self._realtime_start)
             wall_timer(self, 1.0, self._report)
         self.get_logger().info(
             f'{config.mode} plant: {self.n_samples} samples at {self.rate:g} Hz, '
@@ -218,6 +218,7 @@ class PlantSimNode(Node):
                 request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
             return
         self._started = True
+        self._start_timer.cancel()  # (nothing more to watch for in real time)
         self._t0 = time.monotonic()
         self._publish(self._realtime.start())
         self._timer = wall_timer(self, 1.0 / self.rate, self._realtime_tick)
