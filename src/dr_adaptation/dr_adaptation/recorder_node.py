@@ -43,6 +43,7 @@ from typing import Annotated, Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from dr_common.parameters import Frozen
 from dr_common.ros.node_runtime import (
     make_executor,
     request_exit,
@@ -59,8 +60,8 @@ from dr_common.ros.topics import (
     OBSERVER_QOS,
     STATUS_QOS,
 )
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_actuation, decode_displacement
-from dr_plant_sim.config import Frozen
 from pydantic import Field
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
@@ -166,15 +167,6 @@ class RecorderNode(Node):
                 msg = f'scenario_file {scenario_file}: cannot read it ({err.strerror})'
                 raise ValueError(msg) from err
         self._names = {graph: self.resolve_topic_name(graph) for graph in SUBSCRIPTIONS}
-        specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
-        version = software_version()
-        self.writer = BagWriter(
-            bag_path, specs, storage=storage, overwrite=config.overwrite, merge=config.merge,
-            custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
-            min_free_bytes=int(config.min_free_mb * 2**20))
-        write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
-                         extra={'scenario_source': scenario_file or None,
-                                'flush_period': self.flush_period, 'storage': storage})
         self._flush_ns = round(self.flush_period * 1e9)
         self._newest = 0
         self._first_sample = self._last_sample = -1
@@ -185,10 +177,22 @@ class RecorderNode(Node):
         self._closed = False
         # Observer QoS (transient local): what a writer sent before it matched this
         # reader still arrives, so every topic is subscribed at once (the reader-first
-        # race, dr_common.ros.topics).
+        # race, dr_common.ros.topics). Subscribed before the bag is opened: the writers
+        # (the plant waits for this reader) need not wait for the typestore and the
+        # files, and what arrives meanwhile waits in the readers' history (no callback
+        # runs before this constructor has returned and the node spins).
         self._recorded: dict[str, Any] = {}
         for graph in SUBSCRIPTIONS:
             self._subscribe(graph)
+        specs = [TOPICS[graph]._replace(name=self._names[graph]) for graph in SUBSCRIPTIONS]
+        version = software_version()
+        self.writer = BagWriter(
+            bag_path, specs, storage=storage, overwrite=config.overwrite, merge=config.merge,
+            custom_data={'dr.software_version': version, 'dr.tool': 'recorder'},
+            min_free_bytes=int(config.min_free_mb * 2**20))
+        write_provenance(self.writer.path, scenario_text=scenario_text, tool='recorder',
+                         extra={'scenario_source': scenario_file or None,
+                                'flush_period': self.flush_period, 'storage': storage})
         period = min(0.05, self.flush_period / 4)
         wall_timer(self, period, self._on_timer)
         self.get_logger().info(
@@ -330,8 +334,10 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     from rclpy.signals import SignalHandlerOptions
 
+    mark('recorder', 'imports done')
     rclpy.init(args=args,  # type: ignore[arg-type]  # rcl takes any sequence of str
                signal_handler_options=SignalHandlerOptions.NO)
+    mark('recorder', 'rclpy initialised')
     node = None
     code = 0
     signals: list[int] = []
@@ -342,6 +348,7 @@ def main(args: Sequence[str] | None = None) -> int:
             print(f'error: recorder: {err}', file=sys.stderr, flush=True)
             return 2
         recorder = node
+        mark('recorder', 'nodes constructed')
 
         def on_signal(number: int, _frame: object) -> None:
             signals.append(number)

@@ -58,6 +58,7 @@ from dr_common.ros.topics import (
     STOP_PENDING_QOS,
 )
 from dr_common.stamps import stamp_of_sample
+from dr_common.startup_trace import mark
 from dr_common.wire import decode_displacement
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterEvent, ParameterType, ParameterValue
@@ -71,7 +72,7 @@ from dr_interfaces.srv import EvaluatePair
 
 from .config import SupervisorConfig
 from .messages import decision_to_status, start_status
-from .supervisor import Decision, EventKind, State, Supervisor
+from .supervisor import Decision, EventKind, State, Supervisor, import_decision_modules
 
 
 def _parameter(name: str, value: float | bool | int) -> ParameterMsg:
@@ -122,6 +123,10 @@ class SupervisorNode(Node):
         self._stop_pending = self.create_publisher(SafetyStopPending, SAFETY_STOP_PENDING,
                                                    STOP_PENDING_QOS)
         self._start()
+        # Before the run, what its decisions import on first use (in lockstep the
+        # controller waits for each decision, supervisor_timeout at most); before the
+        # samples' subscription, so the plant does not start without it.
+        import_decision_modules(self.config)
         self.create_subscription(DisplacementSample, DISPLACEMENTS, self._on_sample, LOOP_QOS,
                                  raw=True)
         wall_timer(self, 0.1, self._watch_request)
@@ -435,6 +440,7 @@ def check_scenario_files(args: Sequence[str]) -> str:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run dr_adaptation adaptation_supervisor``."""
+    mark('adaptation_supervisor', 'imports done')
     problem = check_scenario_files(sys.argv if args is None else args)
     if problem:
         print(f'error: {problem}', file=sys.stderr, flush=True)

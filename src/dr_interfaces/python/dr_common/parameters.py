@@ -13,14 +13,25 @@ import enum
 import functools
 import inspect
 import re
+import sys
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 from pydantic.fields import FieldInfo
 
 ModelT = TypeVar('ModelT', bound=BaseModel)
+
+
+class Frozen(BaseModel):
+    """Base of all configuration models: immutable, no unknown fields.
+
+    Here, not beside the plant's models (:mod:`dr_plant_sim.config` re-exports it), so
+    that a node with a model of its own (the recorder) does not build the plant's.
+    """
+
+    model_config = ConfigDict(frozen=True, extra='forbid')
 
 
 class ParameterError(ValueError):
@@ -67,9 +78,8 @@ def field_comments(model: type[BaseModel]) -> dict[str, str]:
     for klass in reversed(model.__mro__):
         if not (isinstance(klass, type) and issubclass(klass, BaseModel)) or klass is BaseModel:
             continue
-        try:
-            lines = inspect.getsource(klass).splitlines()
-        except (OSError, TypeError):
+        lines = class_source_lines(klass)
+        if lines is None:
             continue
         pending: list[str] = []
         for line in lines[1:]:
@@ -92,6 +102,40 @@ def field_comments(model: type[BaseModel]) -> dict[str, str]:
 
 
 _FIELD_LINE = re.compile(r'^    (\w+)\s*:')
+
+
+@functools.cache
+def _file_lines(filename: str) -> list[str]:
+    with open(filename, encoding='utf-8') as handle:  # noqa: PTH123 -- as linecache reads
+        return handle.read().splitlines(keepends=True)
+
+
+def class_source_lines(klass: type) -> list[str] | None:
+    """Return the source lines of a class, as ``inspect.getsource(klass).splitlines()``.
+
+    Found as a top-level ``class Name`` line of its module's file, the block read from
+    there as :mod:`inspect` reads it (:func:`inspect.getblock`); other classes (nested,
+    defined twice, no file) go to :func:`inspect.getsource` itself, which parses the
+    whole module for each class: that was ~60 ms of each node's start-up. None if the
+    source cannot be had.
+    """
+    module = sys.modules.get(klass.__module__)
+    filename = getattr(module, '__file__', None)
+    if filename and klass.__qualname__ == klass.__name__ and filename.endswith('.py'):
+        try:
+            lines = _file_lines(filename)
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        header = re.compile(rf'class {re.escape(klass.__name__)}\b')
+        starts = [number for number, line in enumerate(lines) if header.match(line)]
+        decorated = bool(starts) and starts[0] > 0 and lines[starts[0] - 1].startswith('@')
+        if len(starts) == 1 and not decorated:  # (inspect starts at a decorator)
+            block = inspect.getblock(lines[starts[0]:])
+            return ''.join(block).splitlines()
+    try:
+        return inspect.getsource(klass).splitlines()
+    except (OSError, TypeError):
+        return None
 
 
 def _walk(model: type[BaseModel],

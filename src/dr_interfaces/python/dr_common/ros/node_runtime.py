@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import difflib
 import gc
-import os
 import sys
-from collections.abc import Callable, MutableMapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import rclpy
@@ -26,7 +25,10 @@ from rclpy.task import Future
 from rclpy.timer import Timer
 
 from dr_common.parameters import ROS_STANDARD_PARAMETERS, ParameterError
+from dr_common.ros.dds_profile import DDS_PROFILES as DDS_PROFILES  # re-exported
+from dr_common.ros.dds_profile import use_project_dds_profile as use_project_dds_profile
 from dr_common.ros.parameters import unknown_overrides
+from dr_common.startup_trace import mark
 
 
 def _first_line(err: Exception) -> str:
@@ -111,23 +113,6 @@ def spin_until_finished(executor: Executor, nodes: Sequence[Node],
     return code
 
 
-#: The project's Fast DDS participant defaults (a 3 s lease: see the file).
-DDS_PROFILES = Path(__file__).with_name('fastdds_profiles.xml')
-
-
-def use_project_dds_profile(environ: MutableMapping[str, str] = os.environ) -> bool:
-    """Point Fast DDS at :data:`DDS_PROFILES` unless the user chose a profile or rmw.
-
-    Must run before ``rclpy.init``: it sets ``FASTRTPS_DEFAULT_PROFILES_FILE`` in
-    ``environ`` (and so for the processes started from here). Returns whether it did.
-    """
-    rmw = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    if not rmw.startswith('rmw_fastrtps') or 'FASTRTPS_DEFAULT_PROFILES_FILE' in environ:
-        return False
-    environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(DDS_PROFILES)
-    return True
-
-
 class NodeSetupError(RuntimeError):
     """A node cannot start with the arguments it was given (the message says why)."""
 
@@ -192,10 +177,12 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
     given = sys.argv if args is None else args
     use_project_dds_profile()
     _refuse_empty_parameter_files(given)
+    who = Path(sys.argv[0]).name  # the executable, for the start-up marks
     try:
         rclpy.init(args=args)  # type: ignore[arg-type]  # rcl takes any sequence of str
     except RCLError as err:
         raise NodeSetupError(_first_line(err)) from None
+    mark(who, 'rclpy initialised')
     nodes: list[Node] = []
     refused: tuple[type[Exception], ...] = (NodeSetupError, *setup_errors)
     try:
@@ -205,6 +192,7 @@ def build_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | N
         if message:
             raise NodeSetupError(message)
         _warn_unmatched_sections(nodes, given)
+        mark(who, 'nodes constructed')
     except refused as err:
         for node in reversed(nodes):
             node.destroy_node()
