@@ -32,6 +32,7 @@ from dr_plant_sim.protocol import (  # noqa: E402
     CommandFlag,
     CommandPacket,
     ProtocolError,
+    SampleFlag,
     SamplePacket,
     decode_command,
     encode_sample,
@@ -301,3 +302,37 @@ def test_the_bridge_lifecycle(make_loop: Callable[..., Loop]) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as again:
         again.bind(('127.0.0.1', port))
     assert bridge.trigger_shutdown() == SUCCESS and bridge.lifecycle_state == 'finalized'
+
+
+def test_a_finished_loop_publishes_its_queued_tail_before_it_exits(
+        make_loop: Callable[..., Loop]) -> None:
+    """The observers get every sample and command even if the process ends at once."""
+    count = 600
+    # A slow observer timer: at the end most of the run is still queued.
+    loop = make_loop(exit_when_done=True, observer_period=1.0)
+    packets: list[CommandPacket] = []
+    for k in range(count):
+        flags = SampleFlag.LAST if k == count - 1 else SampleFlag.NONE
+        loop.target.sendto(encode_sample(SamplePacket(
+            k, round(k * 1e9 / RATE), 1e-4, 1e-4 * math.sin(0.05 * k), math.nan, flags)),
+            loop.bridge_address)
+        if k % 50 == 49:
+            assert loop.receive(lambda p, k=k: k in answers(p), packets)
+    deadline = time.monotonic() + TIMEOUT_S
+    while getattr(loop.bridge, 'exit_request', None) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert getattr(loop.bridge, 'exit_request', None) is not None, 'no exit when done'
+    # The process would end now: its nodes go, only the observer is left.
+    loop._stop.set()  # noqa: SLF001 -- the harness's own spinner
+    assert loop._spinner is not None  # noqa: SLF001
+    loop._spinner.join(timeout=5.0)  # noqa: SLF001
+    for node in (loop.bridge, loop.controller):
+        loop.executor.remove_node(node)
+        node.destroy_node()
+        loop.nodes.remove(node)
+    deadline = time.monotonic() + TIMEOUT_S
+    while (len(loop.samples) < count or len(loop.commands) < count) and (
+            time.monotonic() < deadline):
+        loop.executor.spin_once(timeout_sec=0.05)
+    assert [m.sample for m in loop.samples] == list(range(count))
+    assert [m.sample for m in loop.commands] == list(range(count))

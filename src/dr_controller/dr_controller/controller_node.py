@@ -241,6 +241,11 @@ class ControllerNode(Node):
         """
         return self.sequencer.take_sample(sample, x_p, x_a)
 
+    @property
+    def actuation_publisher(self) -> Any:
+        """The ``actuation`` publisher (a rig loop waits for its readers at the end)."""
+        return self._publisher
+
     def publish_command(self, command: Command) -> None:
         """Publish a command computed by :meth:`take_sample` on ``actuation`` (observers)."""
         self._publish(command)

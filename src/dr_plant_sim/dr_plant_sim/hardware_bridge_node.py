@@ -82,6 +82,7 @@ from dr_controller.feedback_law import DelayLawError
 from rcl_interfaces.msg import (
     SetParametersResult,
 )
+from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
@@ -101,6 +102,11 @@ from .rig_link import (
     SampleTracker,
     quantiles_us,
 )
+
+#: [s] How long a finished bridge waits for its readers (controller, supervisor,
+#: recorder) to acknowledge the samples (and in a rig loop the commands) it published
+#: last, as a finished lockstep plant waits for its readers.
+OBSERVER_ACK_WAIT_S = 60.0
 
 
 class HardwareBridge(LifecycleNode):
@@ -531,9 +537,29 @@ class HardwareBridge(LifecycleNode):
             if self._done_at is None and self._last_sample_ns is not None and (
                     now - self._last_sample_ns > 5e8):
                 self._done_at = now
-            if self._done_at is not None:
+            if self._done_at is not None and self._observers_have_everything(now):
                 self._publish_diagnostics()
                 request_exit(self, 0, 'hardware_bridge: the target finished its run')
+
+    def _observers_have_everything(self, now: int) -> bool:
+        """Whether the readers have every sample (and, in a rig loop, every command).
+
+        The writers go with the process, so before a finished bridge exits a rig loop
+        publishes the samples and commands still queued, and the readers are given up
+        to :data:`OBSERVER_ACK_WAIT_S` to acknowledge them (tried again from this timer).
+        """
+        publishers = [self._publisher]
+        if self.loop is not None:
+            self._publish_observed()
+            publishers.append(self.loop.actuation_publisher)
+        acked = all(publisher.wait_for_all_acked(Duration(seconds=0.05))
+                    for publisher in publishers)
+        waited = (now - (self._done_at or now)) * 1e-9
+        if not acked and waited >= OBSERVER_ACK_WAIT_S:
+            self.get_logger().warning(
+                f'the observers did not acknowledge every sample and command within '
+                f'{OBSERVER_ACK_WAIT_S:g} s of the end; exiting all the same')
+        return acked or waited >= OBSERVER_ACK_WAIT_S
 
     # -- diagnostics -------------------------------------------------------------------
 
