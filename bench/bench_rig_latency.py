@@ -30,7 +30,12 @@ or, by layout: --layouts in_loop,echo,topics,separate [--rate HZ] --seconds S --
 which writes {"in_loop": {"p50_us", "p99_us", "max_us", "missed_pct"}, "echo": {...}, ...}
 (round trip, and missed = command not there at the next tick) and prints the targets
 (in_loop: missed <= 0.1 %, p99 <= 0.5 ms, missed within 3x of echo's in the same run).
-Layout names take ``-rt`` (SCHED_FIFO), ``-1core`` (all on CPU 0) or ``-1core-rt``.
+Layout names take ``-rt`` (SCHED_FIFO), ``-1core`` (all on CPU 0) or ``-1core-rt``
+(a variant's targets are checked against echo's same variant when it ran).
+``--repeat N`` runs the list N times in turn, so that a change of the load of a shared
+machine falls on every layout alike, and pools each layout's slices (missed over all
+their samples, p50 / p99 the median of the slices', max the largest; the --json file
+keeps each slice's figures under ``slices``).
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -383,12 +388,39 @@ def figures(r: dict[str, Any]) -> dict[str, float]:
             'missed_pct': 100 * r['missed_fraction']}
 
 
-def print_targets(by_layout: dict[str, dict[str, float]], rate: float) -> None:
-    """Print the targets of in_loop beside echo's figures of the same run."""
-    echo = by_layout.get('echo')
+def pooled(slices: list[dict[str, Any]]) -> dict[str, Any]:
+    """Combine the figures of one layout's slices (``--repeat``).
+
+    missed_pct over all their samples, p50_us and p99_us the median of the slices',
+    max_us the largest; ``slices`` keeps each slice's figures.
+    """
+    figures_ = [figures(r) for r in slices]
+    counted = [r['round_trip_us']['count'] if 'round_trip_us' in r else r['ticks']
+               for r in slices]
+
+    def median(key: str) -> float:
+        values = sorted(f[key] for f in figures_)
+        return values[len(values) // 2]
+
+    return {'p50_us': median('p50_us'), 'p99_us': median('p99_us'),
+            'max_us': max(f['max_us'] for f in figures_),
+            'missed_pct': sum(f['missed_pct'] * n for f, n in zip(figures_, counted,
+                                                                  strict=True))
+            / max(sum(counted), 1),
+            'slices': figures_}
+
+
+def print_targets(by_layout: dict[str, dict[str, Any]], rate: float) -> None:
+    """Print the targets of in_loop beside echo's figures of the same run.
+
+    A variant (in_loop-rt) is compared with echo's same variant (echo-rt) if it ran.
+    """
     for name, f in by_layout.items():
         if not name.startswith('in_loop'):
             continue
+        variant = name.partition('-')[2]
+        echo_name = f'echo-{variant}' if variant and f'echo-{variant}' in by_layout else 'echo'
+        echo = by_layout.get(echo_name)
         checks = [f'missed {f["missed_pct"]:.3f} % <= 0.1 %: '
                   f'{"met" if f["missed_pct"] <= 0.1 else "NOT met"}',
                   f'p99 {f["p99_us"]:.0f} us <= 500 us: '
@@ -396,7 +428,7 @@ def print_targets(by_layout: dict[str, dict[str, float]], rate: float) -> None:
         if echo is not None:
             bound = 3 * echo['missed_pct']
             met = 'met' if f['missed_pct'] <= bound else 'NOT met'
-            checks.append(f'missed within 3x of echo\'s {echo["missed_pct"]:.3f} % '
+            checks.append(f'missed within 3x of {echo_name}\'s {echo["missed_pct"]:.3f} % '
                           f'(<= {bound:.3f} %): {met}')
         print(f'target {name} at {rate:g} Hz: ' + '; '.join(checks), flush=True)
 
@@ -414,6 +446,11 @@ def main() -> int:
                         + ' (each may end in -rt, -1core or -1core-rt); the --json file '
                         'then holds p50_us, p99_us, max_us, missed_pct by layout')
     parser.add_argument('--rate', type=float, default=1000.0, help='sample rate [Hz]')
+    parser.add_argument('--repeat', type=int, default=1, metavar='N',
+                        help='run the whole list N times in turn (slices of --seconds each, '
+                        "so that a change of the machine's load falls on every layout); "
+                        "each layout's figures are then pooled: missed over all its "
+                        'samples, p50 and p99 the median of its slices, max the largest')
     parser.add_argument('--json', type=Path, default=None, help='write the results here')
     parser.add_argument('--role', choices=('timer', 'echo', 'bridge', 'controller'),
                         help=argparse.SUPPRESS)
@@ -454,29 +491,43 @@ def main() -> int:
     print(f'{"config":18s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
           f'{"link%":>7} '
           f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5}')
-    results: dict[str, Any] = {}
+    results: dict[str, list[dict[str, Any]]] = {}
     diagnostics = Diagnostics()
     try:
         with tempfile.TemporaryDirectory(prefix='bench_rig_') as tmp:
-            for name, config in runs:
-                try:
-                    results[name] = measure(config, args.duration, args.warmup, Path(tmp),
-                                            diagnostics, args.rate)
-                except (OSError, ValueError, KeyError) as err:
-                    print(f'{name:18s} failed: {err}', flush=True)
-                    continue
-                if config.answerer == 'timer':
-                    _print_timer_row(config, results[name])
-                else:
-                    _print_row(config, results[name])
+            for turn in range(max(args.repeat, 1)):
+                for name, config in runs:
+                    try:
+                        result = measure(config, args.duration, args.warmup, Path(tmp),
+                                         diagnostics, args.rate)
+                    except (OSError, ValueError, KeyError) as err:
+                        print(f'{name:18s} failed: {err}', flush=True)
+                        continue
+                    results.setdefault(name, []).append(result)
+                    label = config if args.repeat <= 1 else replace(
+                        config, name=f'{config.name}#{turn + 1}')
+                    if config.answerer == 'timer':
+                        _print_timer_row(label, result)
+                    else:
+                        _print_row(label, result)
     finally:
         diagnostics.close()
-    by_layout = {name: figures(r) for name, r in results.items()}
+    by_layout = {name: figures(r[0]) if len(r) == 1 else pooled(r)
+                 for name, r in results.items()}
     load = os.getloadavg()
     print(f'load average at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
+    if args.repeat > 1:
+        print(f'pooled over {args.repeat} slices each: missed over all samples, p50 / p99 '
+              "the median of the slices', max the largest")
+        for name, f in by_layout.items():
+            print(f'{name:18s} p50 {f["p50_us"]:6.0f} p99 {f["p99_us"]:6.0f} max '
+                  f'{f["max_us"]:7.0f} us, missed {f["missed_pct"]:.3f} % (slices: '
+                  + ', '.join(f'{s["missed_pct"]:.3f}' for s in f.get('slices', []))
+                  + ')', flush=True)
     print_targets(by_layout, args.rate)
     if args.json:
-        document = by_layout if args.layouts is not None else results
+        document = by_layout if args.layouts is not None else {
+            name: r[0] if len(r) == 1 else r for name, r in results.items()}
         args.json.write_text(json.dumps(document, indent=1) + '\n')
     return 0
 
