@@ -422,15 +422,11 @@ class _NodeEvents(SequencerEvents):
     def supervisor_given_up(self, horizon: float) -> None:
         node = self.node
         node._check_pending_stop(given_up=True)  # noqa: SLF001 -- the node's own adapter
-        if node._stopped_here:  # noqa: SLF001
-            node.get_logger().warning(
-                f'no decision from the supervisor for {node.config.supervisor_timeout:g} s at '
-                f'sample {horizon}: continuing without it, the output disabled here')
-            return
+        kept = ('the output disabled here' if node._stopped_here  # noqa: SLF001
+                else f'last pair kept (g = {node.law.gain:g} N/m, tau = {node.law.delay:g} s)')
         node.get_logger().warning(
             f'no decision from the supervisor for {node.config.supervisor_timeout:g} s at '
-            f'sample {horizon}: continuing without it, last pair kept '
-            f'(g = {node.law.gain:g} N/m, tau = {node.law.delay:g} s)')
+            f'sample {horizon}: continuing without it, {kept}')
 
 
 def main(args: Sequence[str] | None = None) -> int:
