@@ -8,6 +8,8 @@
   looking at what got imported meanwhile.
 * The environment that spares each node process pydantic's plugin scan loads the same
   plugins (none).
+* The default scenario's plant, controller and supervisor nodes are built without
+  importing scipy (its ``scipy.linalg`` costs a process ~0.3 s of CPU).
 """
 
 from __future__ import annotations
@@ -174,3 +176,35 @@ def test_the_supervisor_node_has_its_decisions_modules_once_constructed(argument
          *arguments], capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip().splitlines()[-1] == f'(False, False) (True, {optimize})'
+
+
+SCIPY_CHECK = """
+import importlib, sys
+import rclpy
+
+module, name = sys.argv[2].rsplit('.', 1)
+factory = getattr(importlib.import_module(module), name)
+rclpy.init(args=['node', '--ros-args', '--params-file', sys.argv[1]])
+node = factory()
+print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('factory', [
+    'dr_plant_sim.plant_sim_node.PlantSimNode',
+    'dr_controller.controller_node.ControllerNode',
+    'dr_adaptation.supervisor_node.SupervisorNode'])
+def test_the_default_graphs_nodes_start_without_scipy(factory, tmp_path):
+    # scipy.linalg's import is ~0.3 s of a node process's CPU at start (issue 11 item 8):
+    # the plant's expm and the spectrum's balancing are numpy, and nothing else of the
+    # default scenario's nodes needs scipy before the run (a tracked or detected f^
+    # does: scipy.optimize, see test_no_decision_imports_what_the_preload_did_not).
+    pytest.importorskip('rclpy')
+    result = subprocess.run(
+        [sys.executable, '-c', SCIPY_CHECK, str(ROOT / 'config' / 'paper_sim.yaml'), factory],
+        capture_output=True, text=True, timeout=120, check=False, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip().splitlines()[-1] == '[]', result.stdout

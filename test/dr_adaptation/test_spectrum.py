@@ -9,6 +9,7 @@ import pytest
 from dr_adaptation.spectrum import (
     Spectrum,
     SpectrumError,
+    balancing_scale,
     correction_interval,
     coupled_spectrum,
     dr_subsystem_spectrum,
@@ -322,3 +323,25 @@ def test_node_limit_warns(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.warns(module.SpectrumAccuracyWarning, match='20 collocation nodes'):
         spectrum = rightmost_roots([[-1.0]], [[-3.0]], 1.0, count=30)
     assert spectrum.n_nodes == 20
+
+
+def test_balancing_scale_equals_lapacks() -> None:
+    """The numpy balancing is dgebal's scaling, as scipy's ``matrix_balance`` gives it.
+
+    Random matrices whose rows and columns span 14 decades, some with zero entries.
+    """
+    import scipy.linalg
+
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3, 5, 8, 14):
+        for trial in range(40):
+            matrix = np.abs(rng.standard_normal((n, n))
+                            * np.exp(rng.uniform(-8, 8, (n, 1)))
+                            * np.exp(rng.uniform(-8, 8, (1, n))))
+            if trial % 3 == 0:
+                matrix[rng.random((n, n)) < 0.4] = 0.0
+            _, (expected, _) = scipy.linalg.matrix_balance(matrix, permute=False,
+                                                           separate=True)
+            scale = balancing_scale(matrix)
+            np.testing.assert_array_equal(scale, expected)
+            assert np.all(np.log2(scale) == np.round(np.log2(scale)))  # powers of 2

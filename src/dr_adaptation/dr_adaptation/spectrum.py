@@ -52,7 +52,6 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 from dr_plant_sim.config import AbsorberConfig, PrimaryConfig
 from dr_plant_sim.plant import delay_system, second_order_model
 from numpy.typing import ArrayLike, NDArray
@@ -339,10 +338,67 @@ class _Problem(NamedTuple):
         return MAX_NODES + 1 if not needed <= MAX_NODES else max(MIN_NODES, math.ceil(needed))
 
 
+def balancing_scale(matrix: FloatArray) -> FloatArray:
+    """Return the diagonal D (powers of 2) that balances ``matrix`` as LAPACK's dgebal.
+
+    The scaling step of dgebal (``JOB = 'S'``, no permutation), as
+    ``scipy.linalg.matrix_balance(matrix, permute=False, separate=True)`` returns it:
+    sweeps over the indices, each multiplying row i by 1/f and column i by f (f a power
+    of 2) when that lowers ||column i|| + ||row i|| (2-norms) by at least 5 %, until a
+    sweep changes nothing. D^-1 M D is then exact in floating point. Written here
+    with numpy so that the supervisor needs no ``scipy.linalg`` (its import costs a
+    process about 0.3 s of CPU at start); the tests check it equals scipy's.
+
+    Parameters
+    ----------
+    matrix : ndarray, (n, n)
+        A real square matrix with finite entries.
+
+    Returns
+    -------
+    ndarray, (n,)
+        The diagonal of D.
+    """
+    a = np.array(matrix, dtype=float)
+    n = a.shape[0]
+    scale = np.ones(n)
+    radix = 2.0
+    sfmin1 = float(np.finfo(float).tiny) / (float(np.finfo(float).eps) / 2)  # dlamch S / P
+    sfmax1 = 1.0 / sfmin1
+    sfmin2 = sfmin1 * radix
+    sfmax2 = 1.0 / sfmin2
+    converged = False
+    while not converged:
+        converged = True
+        for i in range(n):
+            c = float(np.linalg.norm(a[:, i]))
+            r = float(np.linalg.norm(a[i, :]))
+            ca = float(np.max(np.abs(a[:, i])))
+            ra = float(np.max(np.abs(a[i, :])))
+            if c == 0.0 or r == 0.0:
+                continue
+            f, s, g = 1.0, c + r, r / radix
+            while c < g and max(f, c, ca) < sfmax2 and min(r, g, ra) > sfmin2:
+                f, c, ca, r, g, ra = (f * radix, c * radix, ca * radix, r / radix,
+                                      g / radix, ra / radix)
+            g = c / radix
+            while g >= r and max(r, ra) < sfmax2 and min(f, c, g, ca) > sfmin2:
+                f, c, g, ca, r, ra = (f / radix, c / radix, g / radix, ca / radix,
+                                      r * radix, ra * radix)
+            if (c + r >= 0.95 * s
+                    or (f < 1.0 and scale[i] < 1.0 and f * scale[i] <= sfmin1)
+                    or (f > 1.0 and scale[i] > 1.0 and scale[i] >= sfmax1 / f)):
+                continue
+            scale[i] *= f
+            converged = False
+            a[i, :] /= f
+            a[:, i] *= f
+    return scale
+
+
 def _problem(a0: FloatArray, a1: FloatArray, delay: float) -> _Problem:
     """Balance (A0, A1) by one diagonal similarity and factor A1^ = U V^T."""
-    _, (scale, _) = scipy.linalg.matrix_balance(np.abs(a0) + np.abs(a1), permute=False,
-                                                separate=True)
+    scale = balancing_scale(np.abs(a0) + np.abs(a1))
     b0 = a0 * scale[None, :] / scale[:, None]
     b1 = a1 * scale[None, :] / scale[:, None]
     u, singular, vt = np.linalg.svd(b1)

@@ -160,9 +160,9 @@ def decision_modules(config: SupervisorConfig) -> tuple[str, ...]:
     """Return the modules the decisions of a supervisor with ``config`` import on first use.
 
     scipy is imported only where it is used (a process that needs none of it starts
-    quicker): the spectrum of (5) (scipy.linalg), which the switch-on and the model
-    check use, always; scipy.optimize when f^ is detected (``nominal.frequency_hz`` 0)
-    or tracked (``tracking.mode``). What must not pay the import inside a decision
+    quicker): the spectrum of (5) (numpy only), which the switch-on and the model check
+    use, always; scipy.optimize when f^ is detected (``nominal.frequency_hz`` 0) or
+    tracked (``tracking.mode``). What must not pay the import inside a decision
     imports these first (the supervisor node before its run, dr-simulate before its
     clock starts).
     """

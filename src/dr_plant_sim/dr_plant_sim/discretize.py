@@ -82,6 +82,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .config import ExcitationConfig, PlantSimConfig
 from .excitation import FrequencyProfile, PhaseDerivatives, frequency_profile
+from .matrix_exponential import expm
 from .plant import second_order_model, state_space
 
 FloatArray = NDArray[np.float64]
@@ -161,15 +162,8 @@ def split_extra_delay(extra_delay: float, sample_period: float) -> tuple[int, fl
 
 
 def _expm(a: FloatArray) -> FloatArray:
-    """``scipy.linalg.expm(a)``; scipy.linalg is imported on first use.
-
-    Its import is the largest part of a plant process's start-up (~0.3 s), and the
-    modules that only import this one (the offline tools before a run) need none of it.
-    """
-    import scipy.linalg
-
-    result: FloatArray = scipy.linalg.expm(a)
-    return result
+    """e^A (:func:`.matrix_exponential.expm`: numpy only, no scipy.linalg to import)."""
+    return expm(a)
 
 
 def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArray:

@@ -38,10 +38,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as err:
         fail(str(err))
     out = output_dir(args.out)
-    # What the run imports on first use (the plant's expm, the decisions' modules), so
-    # that compute_seconds is the run's own time.
-    import scipy.linalg  # noqa: F401
-
+    # What the decisions import on first use, so that compute_seconds is the run's own
+    # time.
     from ..supervisor import import_decision_modules
 
     import_decision_modules(scenario.supervisor)
