@@ -161,11 +161,6 @@ def split_extra_delay(extra_delay: float, sample_period: float) -> tuple[int, fl
     return whole, remainder
 
 
-def _expm(a: FloatArray) -> FloatArray:
-    """e^A (:func:`.matrix_exponential.expm`: numpy only, no scipy.linalg to import)."""
-    return expm(a)
-
-
 def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArray:
     """Top-right block of ``expm([[a, b], [0, c]] h)``: int_0^h e^{a (h-s)} b e^{c s} ds."""
     n, p = b.shape
@@ -173,7 +168,7 @@ def _van_loan(a: FloatArray, b: FloatArray, c: FloatArray, h: float) -> FloatArr
     block[:n, :n] = a
     block[:n, n:] = b
     block[n:, n:] = c
-    result: FloatArray = _expm(block * h)[:n, n:]
+    result: FloatArray = expm(block * h)[:n, n:]
     return result
 
 
@@ -204,7 +199,7 @@ def force_inputs(
     if delay_fraction == 0.0:
         return np.zeros_like(late), late
     early_start = _van_loan(a, column, zero, delay_fraction)[:, 0]
-    early = _expm(a * (sample_period - delay_fraction)) @ early_start
+    early = expm(a * (sample_period - delay_fraction)) @ early_start
     return early, late
 
 
@@ -292,7 +287,7 @@ def sampled_map(config: PlantSimConfig, basis: ExcitationBasis | None = None) ->
     ss = state_space(second_order_model(config.primary, config.absorber))
     period = config.sample_period
     whole, remainder = split_extra_delay(config.actuator.extra_delay, period)
-    transition = _expm(ss.a * period)
+    transition = expm(ss.a * period)
     early, late = force_inputs(ss.a, ss.b_u, period, remainder)
     if basis is ExcitationBasis.OSCILLATOR:
         omega = 2.0 * math.pi * excitation.frequency_hz
@@ -415,7 +410,7 @@ def interval_response(a: FloatArray, b_f: FloatArray, amplitude: float,
         derivs = profile.derivatives(np.array([left, right]), segment)
         data = _hermite_data(amplitude, PhaseDerivatives(*(d[0] for d in derivs)),
                              PhaseDerivatives(*(d[1] for d in derivs)), h)
-        response = _expm(a * h) @ response + hermite_input(a, b_f, h) @ data
+        response = expm(a * h) @ response + hermite_input(a, b_f, h) @ data
     return response
 
 

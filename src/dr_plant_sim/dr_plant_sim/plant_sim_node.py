@@ -74,7 +74,7 @@ class PlantSimNode(Node):
         config = self.config
         self.rate = config.sample_rate_hz
         lockstep = config.mode == 'lockstep'
-        # The topics first, then the plant (its discretisation, scipy's expm): the peers
+        # The topics first, then the plant (its discretisation, the expm): the peers
         # discover these endpoints meanwhile. No callback runs before the node spins.
         self._publisher = self.create_publisher(
             DisplacementSample, DISPLACEMENTS, SAMPLE_QOS if lockstep else REALTIME_QOS)
