@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -103,8 +105,17 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
                str(ROOT / 'config' / 'rig_emulated.yaml'), '--plant', 'rig', '--emulator',
                '--rig-ports', '47310', '47311', '--out', str(out),
                '--set', 'plant_sim.duration=7.0', '--no-plots']
-    result = subprocess.run(command, capture_output=True, text=True, timeout=180)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    tool = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    # The node processes outside the loop start at niceness 10 (--observer-nice's
+    # default), the loop at the tool's own.
+    niceness = _niceness_while_running(tool, out,
+                                       ('adaptation_supervisor', 'recorder', 'rig_loop'))
+    stdout, stderr = tool.communicate(timeout=180)
+    assert tool.returncode == 0, stdout[-3000:] + stderr[-3000:]
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    assert niceness == {'adaptation_supervisor': min(own + 10, 19), 'rig_loop': own,
+                        'recorder': min(own + 10, 19)}, niceness
     emulator = json.loads((out / 'rig_emulator.json').read_text())
     assert emulator['finished'] and emulator['samples'] == 7000
     summary = json.loads((out / 'summary.json').read_text())
@@ -118,6 +129,33 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     seconds = _link_diagnostics(out / 'bag')
     assert len(seconds) >= 5
     assert all('target_missed_samples' in values for values in seconds), seconds[0].keys()
+
+
+def _niceness_while_running(tool: subprocess.Popen[str], out: Path,
+                            names: tuple[str, ...]) -> dict[str, int]:
+    """Niceness of the tool's node processes ``names`` while the tool runs.
+
+    Found in /proc/*/cmdline by their executable and an argument in ``out`` (the
+    parameter file, the bag).
+    """
+    found: dict[str, int] = {}
+    deadline = time.monotonic() + 60
+    while len(found) < len(names) and tool.poll() is None and time.monotonic() < deadline:
+        for entry in Path('/proc').iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                argv = (entry / 'cmdline').read_bytes().split(b'\0')
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            words = [a.decode(errors='replace') for a in argv]
+            name = next((n for n in names if any(w.endswith('/' + n) for w in words)), None)
+            mine = any(str(out) in w for w in words)
+            if name and mine and 'nice' not in Path(words[0]).name:
+                found[name] = int(fields[16])  # stat field 19, nice
+        time.sleep(0.1)
+    return found
 
 
 def _link_diagnostics(path: Path) -> list[dict[str, str]]:
@@ -216,7 +254,13 @@ def test_rig_acceptance_run_in_real_time_holds_the_noise_floor(rig_acceptance_ru
     ('rig_emulated.yaml', ['--plant', 'rig', '--rt-priority', '99'],
      '--rt-priority must be 0 (off) or between 1 and 98'),
     ('paper_sim.yaml', ['--rt-priority', '5'],
-     '--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig'),
+     '--rt-priority, --observer-nice, --loop-cpus and --emulator-cpus go with '
+     '--plant rig'),
+    ('paper_sim.yaml', ['--observer-nice', '0'],
+     '--rt-priority, --observer-nice, --loop-cpus and --emulator-cpus go with '
+     '--plant rig'),
+    ('rig_emulated.yaml', ['--plant', 'rig', '--observer-nice', '20'],
+     '--observer-nice must be between 0 and 19 (got 20)'),
     ('rig_emulated.yaml', ['--plant', 'rig', '--emulator-cpus', '0'],
      '--emulator-cpus goes with --emulator'),
 ])

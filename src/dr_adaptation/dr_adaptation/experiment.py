@@ -134,6 +134,11 @@ class RigSettings:
     ``priority`` > 0 runs the loop (and the emulator, one priority higher) under
     SCHED_FIFO with ``chrt``; ``loop_cpus`` and ``emulator_cpus`` pin them with
     ``taskset`` (CPU lists such as ``0`` or ``0-1``; empty: not pinned).
+    ``observer_nice`` > 0 starts the node processes outside the loop (the supervisor,
+    the recorder) with that niceness (``nice``, no privilege needed): they are not
+    real-time, so on a machine with few cores the loop and the emulator get the CPU
+    first (docs/results.md, issue 14: 0.48 % of the commands missed at niceness 0,
+    0.08 % at 10, normal scheduling).
     """
 
     listen_port: int = 47000  #: the bridge receives sample packets here
@@ -143,6 +148,7 @@ class RigSettings:
     priority: int = 0  #: SCHED_FIFO priority of the loop, 1-98 (0: normal scheduling)
     loop_cpus: str = ''  #: taskset CPU list of the loop process(es)
     emulator_cpus: str = ''  #: taskset CPU list of the emulator
+    observer_nice: int = 10  #: niceness of the supervisor and the recorder, 0-19 (0: as is)
 
     @property
     def composed(self) -> bool:
@@ -156,6 +162,12 @@ class RigSettings:
             command = [_tool('chrt'), '-f', str(self.priority), *command]
         if cpus:
             command = [_tool('taskset'), '-c', cpus, *command]
+        return command
+
+    def wrap_observer(self, command: list[str]) -> list[str]:
+        """``command`` (a node outside the loop) under ``nice`` as these settings ask."""
+        if self.observer_nice:
+            command = [_tool('nice'), '-n', str(self.observer_nice), *command]
         return command
 
 
@@ -246,6 +258,9 @@ def check_realtime(rig: RigSettings) -> None:
         raise ExperimentError(msg)
     if not 0 <= rig.priority <= 98:
         msg = f'rig priority must be 0 (off) or 1-98 for SCHED_FIFO (got {rig.priority})'
+        raise ExperimentError(msg)
+    if not 0 <= rig.observer_nice <= 19:
+        msg = f'rig observer_nice must be between 0 and 19 (got {rig.observer_nice})'
         raise ExperimentError(msg)
     for name, cpus in (('loop_cpus', rig.loop_cpus), ('emulator_cpus', rig.emulator_cpus)):
         if cpus and not set(cpus) <= set('0123456789,-'):
@@ -519,6 +534,8 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 if rig is not None and name in ('dr_controller', 'hardware_bridge',
                                                 'rig_loop'):
                     command = rig.wrap(command)
+                elif rig is not None:
+                    command = rig.wrap_observer(command)
                 mark('dr-experiment', f'spawn {name}')
                 processes[name] = subprocess.Popen(command, env=env, stdout=log_files[name],
                                                    stderr=subprocess.STDOUT)

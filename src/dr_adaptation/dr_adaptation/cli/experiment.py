@@ -11,7 +11,7 @@ loop, ``rig_loop``, unless ``--rig-layout topics`` or ``separate``) against a re
 target or, with ``--emulator``, ``dr-rig-emulator``, and drives the bridge's lifecycle
 (configure, activate; deactivate and cleanup if the run ends with it still running);
 ``--rt-priority`` and the ``--*-cpus`` options apply SCHED_FIFO and CPU pinning to the
-loop.
+loop; the supervisor and the recorder start at niceness 10 (``--observer-nice``).
 """
 
 from __future__ import annotations
@@ -90,6 +90,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--rt-priority', type=int, default=0, metavar='N',
                         help='with --plant rig: run the loop under SCHED_FIFO priority N '
                         '(1-98, the emulator at N + 1; needs root or CAP_SYS_NICE); 0 = off')
+    parser.add_argument('--observer-nice', type=int, default=None, metavar='N',
+                        help='with --plant rig: start the supervisor and the recorder at '
+                        'niceness N (0-19; default 10) so that the loop and the emulator '
+                        'get the CPU first; 0 = as this command')
     parser.add_argument('--loop-cpus', default='', metavar='LIST',
                         help='with --plant rig: pin the loop process(es) to these CPUs '
                         '(taskset list, e.g. 0)')
@@ -118,12 +122,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     for port in args.rig_ports:
         if not 1024 <= port <= 65535:
             fail(f'--rig-ports must be between 1024 and 65535 (got {port})')
-    if args.plant != 'rig' and (args.rt_priority or args.loop_cpus or args.emulator_cpus):
-        fail('--rt-priority, --loop-cpus and --emulator-cpus go with --plant rig')
+    if args.plant != 'rig' and (args.rt_priority or args.loop_cpus or args.emulator_cpus
+                                or args.observer_nice is not None):
+        fail('--rt-priority, --observer-nice, --loop-cpus and --emulator-cpus go with '
+             '--plant rig')
     if args.emulator_cpus and not args.emulator:
         fail('--emulator-cpus goes with --emulator (a real target is not pinned from here)')
     if not 0 <= args.rt_priority <= 98:
         fail(f'--rt-priority must be 0 (off) or between 1 and 98 (got {args.rt_priority})')
+    observer_nice = 10 if args.observer_nice is None else args.observer_nice
+    if not 0 <= observer_nice <= 19:
+        fail(f'--observer-nice must be between 0 and 19 (got {observer_nice})')
     from ..experiment import ExperimentError, RigSettings, check_realtime, run_experiment
 
     rig = None
@@ -131,6 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         listen_port, target_port = args.rig_ports  # nargs=2
         rig = RigSettings(listen_port, target_port, start_emulator=args.emulator,
                           layout=args.rig_layout, priority=args.rt_priority,
+                          observer_nice=observer_nice,
                           loop_cpus=args.loop_cpus, emulator_cpus=args.emulator_cpus)
         try:
             check_realtime(rig)  # before anything starts or is written
@@ -145,6 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    'separate': ''}[args.rig_layout]
         if args.rt_priority:
             layout += f', SCHED_FIFO {args.rt_priority}'
+        if observer_nice:
+            layout += f', supervisor and recorder at nice {observer_nice}'
     bag = None if args.no_record else out / 'bag'
     print(f'dr-experiment: {scenario.source}, nodes {layout}')
     try:
