@@ -111,11 +111,13 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     # default), the loop at the tool's own.
     niceness = _niceness_while_running(tool, out,
                                        ('adaptation_supervisor', 'recorder', 'rig_loop'))
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    monitor = _thread_niceness_when(tool, min(own + 10, 19))
     stdout, stderr = tool.communicate(timeout=180)
     assert tool.returncode == 0, stdout[-3000:] + stderr[-3000:]
-    own = os.getpriority(os.PRIO_PROCESS, 0)
     assert niceness == {'adaptation_supervisor': min(own + 10, 19), 'rig_loop': own,
                         'recorder': min(own + 10, 19)}, niceness
+    assert monitor == {min(own + 10, 19)}, monitor  # every thread of the tool
     emulator = json.loads((out / 'rig_emulator.json').read_text())
     assert emulator['finished'] and emulator['samples'] == 7000
     summary = json.loads((out / 'summary.json').read_text())
@@ -156,6 +158,23 @@ def _niceness_while_running(tool: subprocess.Popen[str], out: Path,
                 found[name] = int(fields[16])  # stat field 19, nice
         time.sleep(0.1)
     return found
+
+
+def _thread_niceness_when(tool: subprocess.Popen[str], wanted: int) -> set[int]:
+    """Return the tool's threads' niceness once its main thread has ``wanted`` (or last)."""
+    seen: set[int] = set()
+    deadline = time.monotonic() + 60
+    while tool.poll() is None and time.monotonic() < deadline:
+        seen = set()
+        for task in Path(f'/proc/{tool.pid}/task').glob('*'):
+            try:
+                seen.add(int((task / 'stat').read_text().rsplit(')', 1)[1].split()[16]))
+            except (OSError, IndexError, ValueError):
+                continue
+        if os.getpriority(os.PRIO_PROCESS, tool.pid) == wanted and len(seen) == 1:
+            break
+        time.sleep(0.1)
+    return seen
 
 
 def _link_diagnostics(path: Path) -> list[dict[str, str]]:

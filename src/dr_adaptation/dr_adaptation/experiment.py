@@ -135,10 +135,11 @@ class RigSettings:
     SCHED_FIFO with ``chrt``; ``loop_cpus`` and ``emulator_cpus`` pin them with
     ``taskset`` (CPU lists such as ``0`` or ``0-1``; empty: not pinned).
     ``observer_nice`` > 0 starts the node processes outside the loop (the supervisor,
-    the recorder) with that niceness (``nice``, no privilege needed): they are not
-    real-time, so on a machine with few cores the loop and the emulator get the CPU
-    first (docs/results.md, issue 14: 0.48 % of the commands missed at niceness 0,
-    0.08 % at 10, normal scheduling).
+    the recorder) that much nicer (``nice``, no privilege needed), and with
+    ``monitor_nice`` this process too once the loop runs: they are not real-time, so
+    on a machine with few cores the loop and the emulator get the CPU first
+    (docs/results.md, issue 14: the 50 s run at normal scheduling missed 0.31-0.75 % of
+    its commands with every process at the same niceness, 0.16-0.20 % with these at +10).
     """
 
     listen_port: int = 47000  #: the bridge receives sample packets here
@@ -148,7 +149,11 @@ class RigSettings:
     priority: int = 0  #: SCHED_FIFO priority of the loop, 1-98 (0: normal scheduling)
     loop_cpus: str = ''  #: taskset CPU list of the loop process(es)
     emulator_cpus: str = ''  #: taskset CPU list of the emulator
-    observer_nice: int = 10  #: niceness of the supervisor and the recorder, 0-19 (0: as is)
+    observer_nice: int = 10  #: added niceness of the supervisor and the recorder, 0-19
+    #: Also add ``observer_nice`` to this process (the monitor: every thread) once the
+    #: loop and the emulator run; for a command-line tool, whose process ends with the
+    #: run (niceness cannot be lowered again without privilege).
+    monitor_nice: bool = False
 
     @property
     def composed(self) -> bool:
@@ -249,6 +254,23 @@ def _tool(name: str) -> str:
         msg = f'{name} (util-linux) is needed for real-time scheduling or pinning; not found'
         raise ExperimentError(msg)
     return path
+
+
+def renice_this_process(increment: int) -> None:
+    """Add ``increment`` to the niceness of every thread of this process (at most 19).
+
+    Linux keeps a niceness per thread (``setpriority`` on a thread id); the middleware's
+    threads exist already, so each one is set, not only the calling thread.
+    """
+    if increment <= 0:
+        return
+    for task in Path('/proc/self/task').iterdir():
+        tid = int(task.name)
+        try:
+            now = os.getpriority(os.PRIO_PROCESS, tid)
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, now + increment))
+        except OSError:  # a thread that ended meanwhile
+            continue
 
 
 def check_realtime(rig: RigSettings) -> None:
@@ -569,6 +591,10 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
             processes['dr-rig-emulator'] = subprocess.Popen(
                 rig.wrap(emulator, emulator=True), env=env,
                 stdout=log_files['dr-rig-emulator'], stderr=subprocess.STDOUT)
+        if rig is not None and rig.monitor_nice:
+            # The loop and the emulator run (they keep their niceness): this process,
+            # the monitor, steps back too.
+            renice_this_process(rig.observer_nice)
         _spin(context, nodes, monitor, processes, logs, started + timeout, executor,
               every_sample=rig is None, recording=bag is not None)
         record = monitor.record()

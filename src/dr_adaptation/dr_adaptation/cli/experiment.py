@@ -11,7 +11,8 @@ loop, ``rig_loop``, unless ``--rig-layout topics`` or ``separate``) against a re
 target or, with ``--emulator``, ``dr-rig-emulator``, and drives the bridge's lifecycle
 (configure, activate; deactivate and cleanup if the run ends with it still running);
 ``--rt-priority`` and the ``--*-cpus`` options apply SCHED_FIFO and CPU pinning to the
-loop; the supervisor and the recorder start at niceness 10 (``--observer-nice``).
+loop; the supervisor, the recorder and this command's monitor run at niceness +10
+(``--observer-nice``).
 """
 
 from __future__ import annotations
@@ -92,8 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         '(1-98, the emulator at N + 1; needs root or CAP_SYS_NICE); 0 = off')
     parser.add_argument('--observer-nice', type=int, default=None, metavar='N',
                         help='with --plant rig: start the supervisor and the recorder at '
-                        'niceness N (0-19; default 10) so that the loop and the emulator '
-                        'get the CPU first; 0 = as this command')
+                        'niceness N (0-19; default 10), and this command once the loop '
+                        'runs, so that the loop and the emulator get the CPU first; 0 = '
+                        'all at the same niceness')
     parser.add_argument('--loop-cpus', default='', metavar='LIST',
                         help='with --plant rig: pin the loop process(es) to these CPUs '
                         '(taskset list, e.g. 0)')
@@ -140,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         listen_port, target_port = args.rig_ports  # nargs=2
         rig = RigSettings(listen_port, target_port, start_emulator=args.emulator,
                           layout=args.rig_layout, priority=args.rt_priority,
-                          observer_nice=observer_nice,
+                          observer_nice=observer_nice, monitor_nice=True,
                           loop_cpus=args.loop_cpus, emulator_cpus=args.emulator_cpus)
         try:
             check_realtime(rig)  # before anything starts or is written
@@ -156,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.rt_priority:
             layout += f', SCHED_FIFO {args.rt_priority}'
         if observer_nice:
-            layout += f', supervisor and recorder at nice {observer_nice}'
+            layout += f', supervisor, recorder and monitor at nice +{observer_nice}'
     bag = None if args.no_record else out / 'bag'
     print(f'dr-experiment: {scenario.source}, nodes {layout}')
     try:
