@@ -327,6 +327,7 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                 diagnostics.spin(0.1)
             wait = ['--wait-for-bridge', '60']
         diagnostics.seconds.clear()
+        steal_before = steal_seconds()
         emulator = subprocess.Popen(_pinned(config.cpus[0], [
             str(BIN / 'dr-rig-emulator'), str(SCENARIO), '--port', str(target_port),
             '--bridge-port', str(bridge_port), '--duration', str(duration + warmup),
@@ -337,6 +338,7 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
         children.append(emulator)
         while emulator.poll() is None:
             diagnostics.spin(0.1)
+        steal = steal_seconds() - steal_before
         diagnostics.spin(1.2)
     finally:
         for child in reversed(children):
@@ -344,6 +346,7 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
         for log in logs:
             log.close()
     result = json.loads(summary_path.read_text())
+    result['steal_ms'] = 1e3 * steal
     if not result['round_trip_us'].get('count'):
         msg = f'no answer to any sample (logs in {work})'
         raise ValueError(msg)
@@ -356,6 +359,19 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                                'p99_worst_second': max(f[1] for f in figures),
                                'max': max(f[2] for f in figures)}
     return result
+
+
+def steal_seconds(stat: Path = Path('/proc/stat')) -> float:
+    """CPU time the hypervisor gave to others while this machine's CPUs had work [s].
+
+    The ``steal`` column of the ``cpu`` line (all CPUs; 0 where the kernel does not
+    count it): a stall of the loop during which steal grows is the host's, not ours.
+    """
+    try:
+        fields = stat.read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _print_timer_row(config: Config, r: dict[str, Any]) -> None:
@@ -374,7 +390,8 @@ def _print_row(config: Config, r: dict[str, Any]) -> None:
     print(f'{config.name:18s} {rt["p50"]:6.0f} {rt["p99"]:6.0f} {rt["p999"]:7.0f} '
           f'{rt["max"]:7.0f} {100 * r["missed_fraction"]:7.3f} '
           f'{100 * r["missed_link_fraction"]:7.3f} {bridge_text} '
-          f'{tick["p99"]:6.0f} {tick["max"]:7.0f} {r["counters"]["overruns"]:5d}', flush=True)
+          f'{tick["p99"]:6.0f} {tick["max"]:7.0f} {r["counters"]["overruns"]:5d} '
+          f'{r.get("steal_ms", 0.0):6.0f}', flush=True)
 
 
 def figures(r: dict[str, Any]) -> dict[str, float]:
@@ -385,7 +402,7 @@ def figures(r: dict[str, Any]) -> dict[str, float]:
                 'missed_pct': 100 * r['late_over_period']}
     rt = r['round_trip_us']
     return {'p50_us': rt['p50'], 'p99_us': rt['p99'], 'max_us': rt['max'],
-            'missed_pct': 100 * r['missed_fraction']}
+            'missed_pct': 100 * r['missed_fraction'], 'steal_ms': r.get('steal_ms', 0.0)}
 
 
 def pooled(slices: list[dict[str, Any]]) -> dict[str, Any]:
@@ -487,10 +504,12 @@ def main() -> int:
     print('round trip = emulator sends sample k -> receives the command answering k [us]; '
           'missed = command not there at tick k+1 [%]; link = of those, the ones whose '
           'answerer had >= T/2 [%]; bridge = its sample-in -> '
-          'command-out [us]; tick = emulator wake-up lateness [us]')
+          'command-out [us]; tick = emulator wake-up lateness [us]; steal = CPU time '
+          'the host took from this machine during the run [ms]')
     print(f'{"config":18s} {"rt p50":>6} {"p99":>6} {"p99.9":>7} {"max":>7} {"missed%":>7} '
           f'{"link%":>7} '
-          f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5}')
+          f'{"br p50":>6} {"p99":>6} {"max":>7} {"tick99":>6} {"tickmax":>7} {"ovr":>5} '
+          f'{"steal":>6}')
     results: dict[str, list[dict[str, Any]]] = {}
     diagnostics = Diagnostics()
     try:
