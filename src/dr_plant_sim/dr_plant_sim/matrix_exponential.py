@@ -9,23 +9,24 @@ same, but importing ``scipy.linalg`` costs a plant process about 0.3 s of CPU at
 scipy uses, and the tests compare it with ``scipy.linalg.expm`` and closed forms.
 
 Method (A. H. Al-Mohy and N. J. Higham, "A new scaling and squaring algorithm for the
-matrix exponential", SIAM J. Matrix Anal. Appl. 31(3), 2009, Algorithm 5.1, with exact
-1-norms of the powers, cheap at these orders): the diagonal Pade approximant
-r_m = (V - U)^-1 (V + U) of degree m = 3, 5, 7, 9 or 13 (U the odd, V the even part of
-p_m(A) = sum_k b_k A^k) has a backward error below the unit roundoff u = 2^-53 when
+matrix exponential", SIAM J. Matrix Anal. Appl. 31(3), 2009, the algorithm of its
+Section 5 as ``scipy.linalg.expm`` implements it, with exact 1-norms of the powers,
+cheap at these orders): the diagonal Pade approximant r_m = (V - U)^-1 (V + U) of
+degree m = 3, 5, 7, 9 or 13 (U the odd, V the even part of p_m(A) = sum_k b_k A^k) is
+taken for the lowest m with
 
-    eta_m <= theta_m,      eta_m = max(||A^p||^(1/p), ||A^(p+1)||^(1/(p+1)))
+    eta_m <= theta_m  and  ell(A, m) = 0,      d_k = ||A^k||^(1/k),
+    eta_3 = eta_5 = max(d_4, d_6),  eta_7 = eta_9 = max(d_6, d_8).
 
-for the p of the degree (p = 2 and 3 for m = 3 and 5, 3 and 4 for m = 7 and 9, written
-with the even powers A^4, A^6, A^8, A^10 as the paper does). Bounds by the powers,
-not by ||A|| itself, take a lower degree or fewer squarings for a matrix whose powers
-shrink faster than its norm (the plant's [[0, I], [-K/M, -C/M]] T is one). Otherwise A is
-scaled by 2^-s, r_13 taken and squared s times:
+Bounds by the powers, not by ||A|| itself, take a lower degree or fewer squarings for
+a matrix whose powers shrink faster than its norm (the plant's [[0, I], [-K/M, -C/M]] T
+is one). Otherwise A is scaled by 2^-s, r_13 taken and squared s times:
 
-    e^A = r_13(A / 2^s)^(2^s),   s = max(ceil(log2(eta / theta_13)), 0) + ell(A / 2^s, 13)
+    e^A = r_13(A / 2^s)^(2^s),   s = max(ceil(log2(eta_13 / theta_13)), 0) + ell(A / 2^s, 13),
+    eta_13 = min(eta_9, max(d_8, d_10)),
 
-and ell(A, m) (eq. 5.1 of the paper) adds squarings while the leading term of the
-backward error series, |c_2m+1| || |A|^(2m+1) || / ||A||, is not below u.
+where ell(A, m) counts the squarings still needed while the leading term of r_m's
+backward error, |c_2m+1| || |A|^(2m+1) ||_1 / ||A||_1, is not below u = 2^-53.
 """
 
 from __future__ import annotations
@@ -127,7 +128,7 @@ def _root_norm(power: FloatArray, p: int) -> float:
 
 
 def _ell(a: FloatArray, degree: int) -> int:
-    """Extra squarings for r_m on A (Al-Mohy and Higham 2009, eq. 5.1).
+    """Extra squarings for r_m on A (the ell function of Al-Mohy and Higham 2009).
 
     The leading term of r_m's backward error is c_2m+1 A^(2m+1), with
     1 / |c_2m+1| = (2m)! (2m+1)! / (m!)^2; its relative size is bounded by
@@ -152,7 +153,7 @@ def _solve(u: FloatArray, v: FloatArray) -> FloatArray:
 
 
 def _pade_low(a: FloatArray, identity: FloatArray, degree: int) -> FloatArray:
-    """r_m(A) for m = 3, 5, 7, 9 (Higham 2005, eq. 2.11 with the powers A^2k)."""
+    """r_m(A) for m = 3, 5, 7, 9, from the even powers A^2k."""
     b = PADE_COEFFICIENTS[degree]
     square = a @ a
     power: FloatArray = identity
@@ -166,7 +167,7 @@ def _pade_low(a: FloatArray, identity: FloatArray, degree: int) -> FloatArray:
 
 
 def _pade_13(a: FloatArray, identity: FloatArray) -> FloatArray:
-    """r_13(A), evaluated with A^2, A^4, A^6 only (Higham 2005, eq. 2.12)."""
+    """r_13(A), evaluated with A^2, A^4, A^6 only (Higham 2005)."""
     b = PADE_COEFFICIENTS[13]
     a2 = a @ a
     a4 = a2 @ a2
