@@ -288,14 +288,23 @@ def test_the_bridge_lifecycle(make_loop: Callable[..., Loop]) -> None:
         loop.send(k, 0.0, 1e-4)
     assert loop.receive(lambda p: 199 in answers(p), packets)
     assert all(p.flags & CommandFlag.ENABLE for p in answers(packets).values())
-    # Deactivate: one zero command with ENABLE clear, then silence.
+    # Deactivate: one zero command with ENABLE clear, then silence. (Keep-alives the
+    # bridge sent while still active, command_timeout after the last answer, may come
+    # before it on a slow machine.)
     packets.clear()
     assert bridge.trigger_deactivate() == SUCCESS and bridge.lifecycle_state == 'inactive'
-    assert loop.receive(lambda p: bool(p), packets, timeout=5.0)
-    assert packets[0].u == 0.0 and not packets[0].flags & CommandFlag.ENABLE
+
+    def keepalive(p: CommandPacket) -> bool:
+        return bool(p.flags & CommandFlag.BRIDGE_TIMEOUT)
+
+    assert loop.receive(lambda p: not all(map(keepalive, p)), packets, timeout=5.0)
+    zero = packets[-1]
+    assert not keepalive(zero) and all(map(keepalive, packets[:-1]))
+    assert zero.u == 0.0 and not zero.flags & CommandFlag.ENABLE
+    packets.clear()
     for k in range(200, 220):
         loop.send(k, 0.0, 1e-4)
-    assert not loop.receive(lambda p: len(p) > 1, packets, timeout=0.3)
+    assert not loop.receive(lambda p: bool(p), packets, timeout=0.3)
     # Cleanup closes the socket: the port is free again.
     port = bridge.listen_port
     assert bridge.trigger_cleanup() == SUCCESS and bridge.lifecycle_state == 'unconfigured'
