@@ -259,6 +259,43 @@ def test_a_full_observer_queue_is_counted_and_never_stops_the_loop(
     assert bridge.counters()['observer_queue_overflows'] == bridge.observer_overflows
 
 
+def test_the_executor_waits_for_a_command_before_its_work_for_the_observers(
+        make_loop: Callable[..., Loop]) -> None:
+    # The executor publishes and builds the diagnostics just after the receive thread
+    # sent a command (in the gap before the next sample), and never waits long for one.
+    loop = make_loop(observer_period=1.0, diagnostics_period=1.0)
+    bridge = loop.bridge
+    period = 1.0 / RATE
+    start = time.monotonic()
+    assert bridge._after_a_command() is False  # no samples: it ends by itself  # noqa: SLF001
+    assert time.monotonic() - start >= 1.9 * period
+    stop = threading.Event()
+
+    def target() -> None:  # about 1 kHz
+        k = 0
+        while not stop.is_set():
+            loop.send(k, 0.0, 1e-4 * math.sin(0.05 * k))
+            k += 1
+            time.sleep(period)
+
+    sender = threading.Thread(target=target, daemon=True)
+    sender.start()
+    woken: list[bool] = []
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while len(woken) < 100 and time.monotonic() < deadline:
+            before = bridge.tracker.commands_sent
+            if bridge._after_a_command():  # noqa: SLF001
+                woken.append(bridge.tracker.commands_sent > before)
+    finally:
+        stop.set()
+        sender.join(timeout=5.0)
+    # Woken by commands sent during the wait (a command booked just before a wait began
+    # can set it too: rare, not asserted never).
+    assert len(woken) == 100
+    assert sum(woken) > 90, woken
+
+
 def test_the_bridge_lifecycle(make_loop: Callable[..., Loop]) -> None:
     loop = make_loop(autostart=False)
     bridge = loop.bridge

@@ -156,6 +156,10 @@ class HardwareBridge(LifecycleNode):
                 ActuationCommand, ACTUATION, self._on_command, LOOP_QOS, raw=True)
         self._graph_ready = config.expected_subscribers == 0
         self._stop = threading.Event()
+        #: In a rig loop: set by the receive thread when it has sent a command while the
+        #: executor waits for one (``_awaiting_command``; see _after_a_command).
+        self._command_sent = threading.Event()
+        self._awaiting_command = False
         self._thread: threading.Thread | None = None
         self._queue: deque[SamplePacket] = deque()
         #: In a rig loop: (sample, its command or None) for the executor to publish.
@@ -416,6 +420,8 @@ class HardwareBridge(LifecycleNode):
                 u, flags = 0.0, CommandFlag.NONE
             self._commanded(command.sample, self._send(CommandPacket(command.sample, u, 0,
                                                                      flags)))
+            if self._awaiting_command:
+                self._command_sent.set()
         observed = self._observed
         if len(observed) < self.config.observer_queue:  # one producer: this thread
             observed.append((packet, command))
@@ -424,9 +430,29 @@ class HardwareBridge(LifecycleNode):
         else:
             self.observer_overflows += 1
 
+    def _after_a_command(self) -> bool:
+        """In a rig loop: wait (without the GIL) until the receive thread sends a command.
+
+        The executor's work that follows (publishing for the observers, the diagnostics)
+        then runs in the gap before the next sample instead of across its arrival: a
+        sample that comes while the executor holds the GIL waits for it. At most two
+        sample periods: with no samples coming, no longer. True if a command was sent.
+        """
+        if self.loop is None or not self._active:
+            return False
+        sent = self._command_sent
+        sent.clear()
+        self._awaiting_command = True
+        try:
+            return sent.wait(2.0 * self.config.sample_period)
+        finally:
+            self._awaiting_command = False
+
     def _publish_observed(self) -> None:
         """Executor timer (rig loop): publish the queued samples and commands, in order."""
         observed = self._observed
+        if observed:
+            self._after_a_command()
         publish_command = self.loop.publish_command
         while observed:
             packet, command = observed.popleft()
@@ -607,6 +633,7 @@ class HardwareBridge(LifecycleNode):
         return values
 
     def _publish_diagnostics(self) -> None:
+        self._after_a_command()
         values = self.counters()
         p50, p99, worst = quantiles_us(self.tracker.take_latencies())
         values.update(latency_p50_us=p50, latency_p99_us=p99, latency_max_us=worst)
