@@ -11,7 +11,15 @@ Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time
 * ``composed``: the same two nodes in one process (``rig_loop --layout topics``), on
   one executor, talking over the topics inside the process;
 * ``in_loop``: ``rig_loop`` (its default layout): the controller's law on the bridge's
-  receive thread, the command sent at once; the topics only for the observers.
+  receive thread, the command sent at once; the topics only for the observers;
+* ``law_only``: the in-loop path's own work per sample (sample tracker, sequencer, law,
+  command encoding) on one thread of a process without rclpy, publishing nothing: what
+  the law costs without the ROS process around it;
+* ``law_split``: ``law_only`` sending each sample and its command (one datagram, never
+  waited for) to a second process that publishes them on ``displacements`` and
+  ``actuation`` from a 5 ms executor timer, as the loop's executor does; a sketch of a
+  loop split in two processes, not a layout of the product (``law_split-nice``: the
+  publishing process at niceness +10, as ``dr-experiment`` starts the observers).
 
 Before them, the platform's own floor: a lone process that sleeps to absolute 1 ms
 deadlines (as the emulator's ticks do) and records how late it wakes (``timer``
@@ -26,7 +34,8 @@ max). Variants: the bridge's ``io_mode`` (thread / guard / timer), the executor 
 bridge and controller (events / single), and CPU pinning with ``taskset``.
 
 Run: .venv/bin/python bench/bench_rig_latency.py [--duration S] [--configs NAME ...]
-or, by layout: --layouts in_loop,echo,topics,separate [--rate HZ] --seconds S --json FILE,
+or, by layout: --layouts in_loop,echo,topics,separate,law_only,law_split [--rate HZ]
+--seconds S --json FILE,
 which writes {"in_loop": {"p50_us", "p99_us", "max_us", "missed_pct"}, "echo": {...}, ...}
 (round trip, and missed = command not there at the next tick) and prints the targets
 (in_loop: missed <= 0.1 %, p99 <= 0.5 ms, missed within 3x of echo's in the same run).
@@ -89,6 +98,126 @@ def _echo(listen_port: int, target_port: int) -> None:
             return
 
 
+def _law_only(listen_port: int, target_port: int, rate: float,
+              observer_port: int = 0) -> None:
+    """Answer each sample with the in-loop path's own work, in a process without rclpy.
+
+    The bridge's sample tracker, the controller's sequencer and law (the nominal pair,
+    as the other answerers), the command's encoding and a bounded queue for the
+    observers, on one thread: what ``in_loop`` does per sample minus rclpy, its
+    executor and the GIL it shares with them. Nothing is published, unless
+    ``observer_port``: then each sample and its command go (one datagram, never
+    waited for) to :func:`_observer`, which publishes them (``law_split``).
+    """
+    import struct
+    from collections import deque
+
+    from dr_controller.command_sequencer import CommandSequencer, StartPair
+    from dr_controller.feedback_controller import DelayedFeedbackController
+    from dr_plant_sim.protocol import CommandFlag, CommandPacket, SampleFlag, encode_command
+    from dr_plant_sim.rig_link import SampleTracker
+
+    gain, delay = NOMINAL_PAIR
+    law = DelayedFeedbackController(rate, 0.5, 0.0, gain=gain, delay=delay, enabled=True)
+    sequencer = CommandSequencer(law, StartPair(gain, delay, True), lockstep=False,
+                                 max_abs_displacement=1.0, last_sample=-1,
+                                 watchdog_timeout=0.5, supervisor_timeout=0.0)
+    tracker = SampleTracker(round(1e9 / rate))
+    observed: deque[Any] = deque()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(('127.0.0.1', listen_port))
+    target = ('127.0.0.1', target_port)
+    observer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    observer.setblocking(False)
+    to_observer = ('127.0.0.1', observer_port)
+    observation = struct.Struct('<qddd?')  # sample, u, gain, delay, enabled
+    heartbeat = 0
+    while True:
+        data = sock.recv(2048)
+        packet = tracker.accept(data, time.perf_counter_ns())
+        if packet is None:
+            continue
+        command = sequencer.take_sample(packet.sequence, packet.x_p, packet.x_a)
+        if command is not None:
+            heartbeat += 1
+            flags = CommandFlag.ENABLE if command.enabled else CommandFlag.NONE
+            sock.sendto(encode_command(CommandPacket(command.sample, command.u, heartbeat,
+                                                     flags)), target)
+            tracker.answered(command.sample, time.perf_counter_ns())
+            if observer_port:
+                try:
+                    observer.sendto(data + observation.pack(
+                        command.sample, command.u, command.gain, command.delay,
+                        command.enabled), to_observer)
+                except OSError:  # full: not published (the loop never waits)
+                    pass
+        if len(observed) < 60_000:
+            observed.append((packet, command))
+        if len(observed) >= 5:  # as the executor's observer_period of 5 ms would
+            observed.clear()
+        if packet.flags & SampleFlag.LAST:
+            return
+
+
+def _observer(port: int, rate: float) -> None:
+    """Publish what :func:`_law_only` sends, as the loop would (``law_split``'s ROS side).
+
+    A receive thread queues the datagrams (sample packet + command); an executor timer
+    every 5 ms (``observer_period``'s default) publishes them on ``displacements`` and
+    ``actuation``, serialized as the bridge and the controller do. A sketch of a rig
+    loop split in two processes (the law without rclpy, the ROS work beside it), to
+    measure what the ROS process costs the law's process; not the product's layout.
+    """
+    import struct
+    import threading
+    from collections import deque
+
+    import rclpy
+    from dr_common.ros.topics import ACTUATION, DISPLACEMENTS, REALTIME_QOS, SAMPLE_QOS
+    from dr_common.stamps import stamp_of_sample
+    from dr_common.wire import encode_actuation, encode_displacement
+    from dr_plant_sim.protocol import SAMPLE_SIZE, SampleFlag, decode_sample
+    from rclpy.experimental import EventsExecutor
+
+    from dr_interfaces.msg import ActuationCommand, DisplacementSample
+
+    observation = struct.Struct('<qddd?')
+    rclpy.init()
+    node = rclpy.create_node('rig_observer_sketch')
+    displacements = node.create_publisher(DisplacementSample, DISPLACEMENTS, REALTIME_QOS)
+    actuation = node.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
+    queued: deque[bytes] = deque()
+    done = threading.Event()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(('127.0.0.1', port))
+
+    def receive() -> None:
+        while True:
+            queued.append(sock.recv(2048))
+
+    def publish() -> None:
+        while queued:
+            data = queued.popleft()
+            packet = decode_sample(data[:SAMPLE_SIZE])
+            sample, u, gain, delay, enabled = observation.unpack_from(data, SAMPLE_SIZE)
+            stamp = packet.timestamp_ns
+            displacements.publish(encode_displacement(
+                stamp // 1_000_000_000, stamp % 1_000_000_000, packet.sequence, packet.x_p,
+                packet.x_a, packet.excitation))
+            sec, nanosec = stamp_of_sample(sample, rate)
+            actuation.publish(encode_actuation(sec, nanosec, sample, u, gain, delay, False,
+                                               enabled))
+            if packet.flags & SampleFlag.LAST:
+                done.set()
+
+    threading.Thread(target=receive, daemon=True).start()
+    node.create_timer(0.005, publish)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while not done.is_set():
+        executor.spin_once(timeout_sec=0.1)
+
+
 def _timer(duration: float, summary: str, spin: float = 200e-6, rate: float = 1000.0) -> None:
     """Wake at absolute 1 / rate deadlines for ``duration`` s; write the lateness [us]."""
     import gc
@@ -139,7 +268,7 @@ class Config:
     """One measured set-up."""
 
     name: str
-    answerer: str  # timer | echo | bridge | composed | in_loop
+    answerer: str  # timer | echo | law_only | law_split | bridge | composed | in_loop
     io_mode: str = 'thread'
     executor: str = 'events'
     #: taskset CPU lists of (emulator, bridge or echo, controller); '' = not pinned.
@@ -147,6 +276,8 @@ class Config:
     spin: float = 200e-6
     #: SCHED_FIFO: the emulator at priority 20, the bridge / echo and controller at 10.
     realtime: bool = False
+    #: law_split: niceness of the publishing process (as dr-experiment's observers).
+    observer_nice: int = 0
 
 
 CONFIGS = {c.name: c for c in (
@@ -163,6 +294,10 @@ CONFIGS = {c.name: c for c in (
     Config('thread-ros1core', 'bridge', 'thread', cpus=('1', '0', '0')),
     Config('thread-nospin', 'bridge', 'thread', spin=0.0),
     Config('echo-rt', 'echo', realtime=True),
+    Config('law_only', 'law_only'),
+    Config('law_only-rt', 'law_only', realtime=True),
+    Config('law_split', 'law_split'),
+    Config('law_split-nice', 'law_split', observer_nice=10),
     Config('thread-rt', 'bridge', 'thread', realtime=True),
     Config('thread-1core-rt', 'bridge', 'thread', cpus=('0', '0', '0'), realtime=True),
     Config('thread-ros1core-rt', 'bridge', 'thread', cpus=('1', '0', '0'), realtime=True),
@@ -181,7 +316,8 @@ CONFIGS = {c.name: c for c in (
     Config('in_loop-1core-rt', 'in_loop', cpus=('0', '0', ''), realtime=True),
 )}
 #: --layouts names -> configurations (a suffix -rt, -1core, -1core-rt picks the variant).
-LAYOUTS = {'in_loop': 'in_loop', 'echo': 'echo', 'topics': 'composed', 'separate': 'thread',
+LAYOUTS = {'in_loop': 'in_loop', 'echo': 'echo', 'law_only': 'law_only',
+           'law_split': 'law_split', 'topics': 'composed', 'separate': 'thread',
            'timer': 'timer'}
 
 
@@ -286,10 +422,18 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
             children.append(timer)
             timer.wait(timeout=duration + 60)
             return json.loads(summary_path.read_text())
-        if config.answerer == 'echo':
+        if config.answerer in ('echo', 'law_only', 'law_split'):
+            role, observer = config.answerer, []
+            if config.answerer == 'law_split':
+                role, port = 'law_only', _free_port()
+                observer = ['--observer-port', str(port)]
+                nice = ['nice', '-n', str(config.observer_nice)] if config.observer_nice else []
+                children.append(subprocess.Popen(
+                    [*nice, *me, '--role', 'observer', '--observer-port', str(port),
+                     '--rate', str(rate)], stdout=subprocess.DEVNULL))
             children.append(subprocess.Popen(_pinned(config.cpus[1], [
-                *me, '--role', 'echo', '--ports', str(bridge_port), str(target_port)],
-                10 * config.realtime)))
+                *me, '--role', role, '--ports', str(bridge_port),
+                str(target_port), '--rate', str(rate), *observer], 10 * config.realtime)))
             time.sleep(0.3)
             wait = []
         else:
@@ -469,10 +613,11 @@ def main() -> int:
                         "each layout's figures are then pooled: missed over all its "
                         'samples, p50 and p99 the median of its slices, max the largest')
     parser.add_argument('--json', type=Path, default=None, help='write the results here')
-    parser.add_argument('--role', choices=('timer', 'echo', 'bridge', 'controller'),
-                        help=argparse.SUPPRESS)
+    parser.add_argument('--role', choices=('timer', 'echo', 'law_only', 'observer', 'bridge',
+                                           'controller'), help=argparse.SUPPRESS)
     parser.add_argument('--timer', nargs=2, help=argparse.SUPPRESS)
     parser.add_argument('--ports', type=int, nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument('--observer-port', type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument('--executor', default='events', help=argparse.SUPPRESS)
     parser.add_argument('ros_args', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -481,6 +626,13 @@ def main() -> int:
         return 0
     if args.role == 'echo':
         _echo(*args.ports)
+        return 0
+    if args.role == 'law_only':
+        listen_port, target_port = args.ports
+        _law_only(listen_port, target_port, args.rate, args.observer_port)
+        return 0
+    if args.role == 'observer':
+        _observer(args.observer_port, args.rate)
         return 0
     if args.role:
         return _ros_node(args.role, args.executor, args.ros_args)
