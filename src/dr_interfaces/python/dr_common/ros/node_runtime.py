@@ -5,7 +5,9 @@ The EventsExecutor is several times faster than the SingleThreadedExecutor here
 (:func:`request_exit`), so the executor stays in its own loop between events
 (``spin_until_future_complete``) instead of returning to Python after every callback,
 as a ``spin_once`` loop would (that costs about 9 us an event); ``spin()`` in a
-background thread was seen to hang at shutdown and is not used.
+background thread was seen to hang at shutdown and is not used. The spin always has a
+timeout: without one, the EventsExecutor of the pinned rclpy kept a CPU busy in a probe
+with two timers (5.8 s of CPU in a 5.5 s run, against 0.66 s with ``timeout_sec=1.0``).
 """
 
 from __future__ import annotations
