@@ -115,6 +115,8 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     monitor = _thread_niceness_when(tool, min(own + 10, 19))
     stdout, stderr = tool.communicate(timeout=180)
     assert tool.returncode == 0, stdout[-3000:] + stderr[-3000:]
+    # A finished loop ends by itself: no deactivation raced against its exit.
+    assert 'lifecycle service' not in stderr, stderr[-3000:]
     assert niceness == {'adaptation_supervisor': min(own + 10, 19), 'rig_loop': own,
                         'recorder': min(own + 10, 19)}, niceness
     assert monitor == {min(own + 10, 19)}, monitor  # every thread of the tool

@@ -37,6 +37,9 @@ NODES = (('dr_controller', 'dr_controller'), ('dr_adaptation', 'adaptation_super
 
 #: [s] at most to wait, after the run, for the recorder to catch up and close its bag.
 RECORDER_CATCH_UP_S = 120.0
+#: [s] After a finished rig run: how long the loop process is given to end by itself
+#: (it does once its readers have everything) before it is deactivated and stopped.
+LOOP_EXIT_GRACE_S = 5.0
 
 
 class ExperimentError(RuntimeError):
@@ -490,6 +493,7 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
     mark('dr-experiment', 'start-up clock started', started)  # startup_time counts from here
     nodes: list[Any] = []
     bridge_active = False
+    finished = False  # the run came to its end (not an error or an interrupt)
 
     def make_monitor() -> Any:
         """rclpy, this process's context and the monitor (first of ``nodes``)."""
@@ -608,16 +612,29 @@ def run_experiment(scenario: Scenario, out: Path, *, in_process: bool = False,
                 processes['recorder'].wait(timeout=RECORDER_CATCH_UP_S)
             except subprocess.TimeoutExpired:
                 pass
+        finished = True
         return ExperimentResult(record, monitor.loop_time(), monitor.startup_time(started),
                                 domain, logs, monitor_gap=gap)
     finally:
         loop_process = processes.get('rig_loop') or processes.get('hardware_bridge')
-        if bridge_active and loop_process is not None and loop_process.poll() is None:
-            # Still running (a failed or interrupted run): zero the target, then stop.
-            try:
-                drive_lifecycle(context, ('deactivate', 'cleanup'), timeout=3.0)
-            except ExperimentError as err:
-                print(f'dr-experiment: {err}', file=sys.stderr)
+        if bridge_active and loop_process is not None:
+            if finished:  # it ends by itself once its readers have everything
+                try:
+                    loop_process.wait(timeout=LOOP_EXIT_GRACE_S)
+                except subprocess.TimeoutExpired:
+                    pass
+            if loop_process.poll() is None:
+                # Still running (a failed or interrupted run): zero the target, then stop.
+                def exited(process: subprocess.Popen[bytes] = loop_process) -> str:
+                    return 'exited' if process.poll() is not None else ''
+
+                try:
+                    drive_lifecycle(context, ('deactivate', 'cleanup'), timeout=3.0,
+                                    alive=exited)
+                except ExperimentError as err:
+                    # One that exited meanwhile told the target zero on its way out.
+                    if loop_process.poll() is None:
+                        print(f'dr-experiment: {err}', file=sys.stderr)
         for name, process in processes.items():
             # The recorder last: it writes what the middleware still holds, then closes.
             if name != 'recorder':
