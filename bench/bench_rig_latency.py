@@ -19,7 +19,8 @@ Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time
   waited for) to a second process that publishes them on ``displacements`` and
   ``actuation`` from a 5 ms executor timer, as the loop's executor does; a sketch of a
   loop split in two processes, not a layout of the product (``law_split-nice``: the
-  publishing process at niceness +10, as ``dr-experiment`` starts the observers).
+  publishing process at niceness +10, as ``dr-experiment`` starts the observers;
+  ``law_split-batch``: one message of all the queued samples every 50 ms instead).
 
 Before them, the platform's own floor: a lone process that sleeps to absolute 1 ms
 deadlines (as the emulator's ticks do) and records how late it wakes (``timer``
@@ -159,7 +160,7 @@ def _law_only(listen_port: int, target_port: int, rate: float,
             return
 
 
-def _observer(port: int, rate: float) -> None:
+def _observer(port: int, rate: float, batch: bool = False) -> None:
     """Publish what :func:`_law_only` sends, as the loop would (``law_split``'s ROS side).
 
     A receive thread queues the datagrams (sample packet + command); an executor timer
@@ -167,6 +168,9 @@ def _observer(port: int, rate: float) -> None:
     ``actuation``, serialized as the bridge and the controller do. A sketch of a rig
     loop split in two processes (the law without rclpy, the ROS work beside it), to
     measure what the ROS process costs the law's process; not the product's layout.
+    ``batch`` (``law_split-batch``): instead, one ``std_msgs/Float64MultiArray`` every
+    50 ms with all the samples and commands queued since (sample, x_p, x_a, u each):
+    the observers' data in a fiftieth as many messages.
     """
     import struct
     import threading
@@ -178,6 +182,7 @@ def _observer(port: int, rate: float) -> None:
     from dr_common.wire import encode_actuation, encode_displacement
     from dr_plant_sim.protocol import SAMPLE_SIZE, SampleFlag, decode_sample
     from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import Float64MultiArray
 
     from dr_interfaces.msg import ActuationCommand, DisplacementSample
 
@@ -210,8 +215,25 @@ def _observer(port: int, rate: float) -> None:
             if packet.flags & SampleFlag.LAST:
                 done.set()
 
+    batches = node.create_publisher(Float64MultiArray, 'observations_batch', 10)
+
+    def publish_batch() -> None:
+        values: list[float] = []
+        while queued:
+            data = queued.popleft()
+            packet = decode_sample(data[:SAMPLE_SIZE])
+            sample, u, _, _, _ = observation.unpack_from(data, SAMPLE_SIZE)
+            values += (float(sample), packet.x_p, packet.x_a, u)
+            if packet.flags & SampleFlag.LAST:
+                done.set()
+        if values:
+            batches.publish(Float64MultiArray(data=values))
+
     threading.Thread(target=receive, daemon=True).start()
-    node.create_timer(0.005, publish)
+    if batch:
+        node.create_timer(0.05, publish_batch)
+    else:
+        node.create_timer(0.005, publish)
     executor = EventsExecutor()
     executor.add_node(node)
     while not done.is_set():
@@ -278,6 +300,8 @@ class Config:
     realtime: bool = False
     #: law_split: niceness of the publishing process (as dr-experiment's observers).
     observer_nice: int = 0
+    #: law_split: the publishing process sends one batch message every 50 ms.
+    observer_batch: bool = False
 
 
 CONFIGS = {c.name: c for c in (
@@ -298,6 +322,7 @@ CONFIGS = {c.name: c for c in (
     Config('law_only-rt', 'law_only', realtime=True),
     Config('law_split', 'law_split'),
     Config('law_split-nice', 'law_split', observer_nice=10),
+    Config('law_split-batch', 'law_split', observer_batch=True),
     Config('thread-rt', 'bridge', 'thread', realtime=True),
     Config('thread-1core-rt', 'bridge', 'thread', cpus=('0', '0', '0'), realtime=True),
     Config('thread-ros1core-rt', 'bridge', 'thread', cpus=('1', '0', '0'), realtime=True),
@@ -430,7 +455,8 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                 nice = ['nice', '-n', str(config.observer_nice)] if config.observer_nice else []
                 children.append(subprocess.Popen(
                     [*nice, *me, '--role', 'observer', '--observer-port', str(port),
-                     '--rate', str(rate)], stdout=subprocess.DEVNULL))
+                     '--rate', str(rate), *(['--observer-batch'] * config.observer_batch)],
+                    stdout=subprocess.DEVNULL))
             children.append(subprocess.Popen(_pinned(config.cpus[1], [
                 *me, '--role', role, '--ports', str(bridge_port),
                 str(target_port), '--rate', str(rate), *observer], 10 * config.realtime)))
@@ -618,6 +644,7 @@ def main() -> int:
     parser.add_argument('--timer', nargs=2, help=argparse.SUPPRESS)
     parser.add_argument('--ports', type=int, nargs=2, help=argparse.SUPPRESS)
     parser.add_argument('--observer-port', type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument('--observer-batch', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--executor', default='events', help=argparse.SUPPRESS)
     parser.add_argument('ros_args', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -632,7 +659,7 @@ def main() -> int:
         _law_only(listen_port, target_port, args.rate, args.observer_port)
         return 0
     if args.role == 'observer':
-        _observer(args.observer_port, args.rate)
+        _observer(args.observer_port, args.rate, args.observer_batch)
         return 0
     if args.role:
         return _ros_node(args.role, args.executor, args.ros_args)
