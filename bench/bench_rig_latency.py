@@ -191,6 +191,7 @@ def _observer(port: int, rate: float, batch: bool = False) -> None:
     node = rclpy.create_node('rig_observer_sketch')
     displacements = node.create_publisher(DisplacementSample, DISPLACEMENTS, REALTIME_QOS)
     actuation = node.create_publisher(ActuationCommand, ACTUATION, SAMPLE_QOS)
+    batches = node.create_publisher(Float64MultiArray, 'observations_batch', 10)
     queued: deque[bytes] = deque()
     done = threading.Event()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -200,11 +201,17 @@ def _observer(port: int, rate: float, batch: bool = False) -> None:
         while True:
             queued.append(sock.recv(2048))
 
+    def take() -> tuple[Any, tuple[int, float, float, float, bool]]:
+        """Pop the oldest datagram: its sample packet and (sample, u, g, tau, enabled)."""
+        data = queued.popleft()
+        packet = decode_sample(data[:SAMPLE_SIZE])
+        if packet.flags & SampleFlag.LAST:
+            done.set()
+        return packet, observation.unpack_from(data, SAMPLE_SIZE)
+
     def publish() -> None:
         while queued:
-            data = queued.popleft()
-            packet = decode_sample(data[:SAMPLE_SIZE])
-            sample, u, gain, delay, enabled = observation.unpack_from(data, SAMPLE_SIZE)
+            packet, (sample, u, gain, delay, enabled) = take()
             stamp = packet.timestamp_ns
             displacements.publish(encode_displacement(
                 stamp // 1_000_000_000, stamp % 1_000_000_000, packet.sequence, packet.x_p,
@@ -212,20 +219,12 @@ def _observer(port: int, rate: float, batch: bool = False) -> None:
             sec, nanosec = stamp_of_sample(sample, rate)
             actuation.publish(encode_actuation(sec, nanosec, sample, u, gain, delay, False,
                                                enabled))
-            if packet.flags & SampleFlag.LAST:
-                done.set()
-
-    batches = node.create_publisher(Float64MultiArray, 'observations_batch', 10)
 
     def publish_batch() -> None:
         values: list[float] = []
         while queued:
-            data = queued.popleft()
-            packet = decode_sample(data[:SAMPLE_SIZE])
-            sample, u, _, _, _ = observation.unpack_from(data, SAMPLE_SIZE)
+            packet, (sample, u, _, _, _) = take()
             values += (float(sample), packet.x_p, packet.x_a, u)
-            if packet.flags & SampleFlag.LAST:
-                done.set()
         if values:
             batches.publish(Float64MultiArray(data=values))
 
