@@ -135,6 +135,11 @@ def test_dr_experiment_against_the_emulated_rig_in_real_time(tmp_path):
     assert all('target_missed_samples' in values for values in seconds), seconds[0].keys()
 
 
+def _nice_in_stat(stat: Path) -> int:
+    """Read the niceness in a /proc stat file (field 19, after the command's ')')."""
+    return int(stat.read_text().rsplit(')', 1)[1].split()[16])
+
+
 def _niceness_while_running(tool: subprocess.Popen[str], out: Path,
                             names: tuple[str, ...]) -> dict[str, int]:
     """Niceness of the tool's node processes ``names`` while the tool runs.
@@ -150,14 +155,14 @@ def _niceness_while_running(tool: subprocess.Popen[str], out: Path,
                 continue
             try:
                 argv = (entry / 'cmdline').read_bytes().split(b'\0')
-                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-            except OSError:
+                nice = _nice_in_stat(entry / 'stat')
+            except (OSError, IndexError, ValueError):
                 continue
             words = [a.decode(errors='replace') for a in argv]
             name = next((n for n in names if any(w.endswith('/' + n) for w in words)), None)
             mine = any(str(out) in w for w in words)
             if name and mine and 'nice' not in Path(words[0]).name:
-                found[name] = int(fields[16])  # stat field 19, nice
+                found[name] = nice
         time.sleep(0.1)
     return found
 
@@ -170,7 +175,7 @@ def _thread_niceness_when(tool: subprocess.Popen[str], wanted: int) -> set[int]:
         seen = set()
         for task in Path(f'/proc/{tool.pid}/task').glob('*'):
             try:
-                seen.add(int((task / 'stat').read_text().rsplit(')', 1)[1].split()[16]))
+                seen.add(_nice_in_stat(task / 'stat'))
             except (OSError, IndexError, ValueError):
                 continue
         if os.getpriority(os.PRIO_PROCESS, tool.pid) == wanted and len(seen) == 1:
