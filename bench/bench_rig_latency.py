@@ -20,6 +20,7 @@ Each configuration runs ``dr-rig-emulator`` (config/rig_emulated.yaml, real time
   ``actuation`` from a 5 ms executor timer, as the loop's executor does; a sketch of a
   loop split in two processes, not a layout of the product (``law_split-nice``: the
   publishing process at niceness +10, as ``dr-experiment`` starts the observers;
+  ``law_split-idle``: in the SCHED_IDLE class, run only when a CPU has nothing else;
   ``law_split-batch``: one message of all the queued samples every 50 ms instead).
 
 Before them, the platform's own floor: a lone process that sleeps to absolute 1 ms
@@ -301,6 +302,8 @@ class Config:
     observer_nice: int = 0
     #: law_split: the publishing process sends one batch message every 50 ms.
     observer_batch: bool = False
+    #: law_split: the publishing process in SCHED_IDLE (it runs only on an idle CPU).
+    observer_idle: bool = False
 
 
 CONFIGS = {c.name: c for c in (
@@ -322,6 +325,7 @@ CONFIGS = {c.name: c for c in (
     Config('law_split', 'law_split'),
     Config('law_split-nice', 'law_split', observer_nice=10),
     Config('law_split-batch', 'law_split', observer_batch=True),
+    Config('law_split-idle', 'law_split', observer_idle=True),
     Config('thread-rt', 'bridge', 'thread', realtime=True),
     Config('thread-1core-rt', 'bridge', 'thread', cpus=('0', '0', '0'), realtime=True),
     Config('thread-ros1core-rt', 'bridge', 'thread', cpus=('1', '0', '0'), realtime=True),
@@ -452,6 +456,8 @@ def measure(config: Config, duration: float, warmup: float, work: Path,
                 role, port = 'law_only', _free_port()
                 observer = ['--observer-port', str(port)]
                 nice = ['nice', '-n', str(config.observer_nice)] if config.observer_nice else []
+                if config.observer_idle:
+                    nice = ['chrt', '--idle', '0']
                 children.append(subprocess.Popen(
                     [*nice, *me, '--role', 'observer', '--observer-port', str(port),
                      '--rate', str(rate), *(['--observer-batch'] * config.observer_batch)],
