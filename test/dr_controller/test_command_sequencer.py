@@ -35,6 +35,9 @@ class Recorder(SequencerEvents):
     def samples_resumed(self, sample: int) -> None:
         self.events.append(('resumed', sample))
 
+    def sample_repeated(self, sample: int, resent: int) -> None:
+        self.events.append(('repeated', sample, resent))
+
     def restarted(self, sample: int, previous: int) -> None:
         self.events.append(('restarted', sample, previous))
 
@@ -201,6 +204,47 @@ def test_a_restart_in_lockstep_waits_for_the_new_supervisor() -> None:
     seq.store(0, 0.0, x_a(0))
     seq.send_ready_commands()
     assert seq.horizon == -1 and seq.next_command == 0 and len(events.sent) == sent
+
+
+def test_a_repeat_of_the_newest_sample_resends_its_commands_in_lockstep() -> None:
+    # A plant that got no command for sample 0 publishes it again (plant_sim's
+    # lockstep.start_retry): the same sample, the same values.
+    seq, events, _ = sequencer(lockstep=True)
+    seq.set_horizon(-1)
+    seq.store(0, 2e-5, x_a(0))
+    seq.send_ready_commands()
+    first = list(events.sent)
+    assert [c.sample for c in first] == list(range(N + 1))  # x_a up to 0 gives up to 5
+    seq.store(0, 2e-5, x_a(0))
+    seq.send_ready_commands()
+    assert seq.restarts == 0 and seq.repeated_samples == 1
+    assert events.events == [('repeated', 0, N + 1)]
+    assert events.sent == first + first  # the same commands again, in order
+    # The run goes on from there as if nothing had happened.
+    seq.store(1, 0.0, x_a(1))
+    seq.send_ready_commands()
+    assert events.sent[-1].sample == N + 1
+    assert events.sent[-1].u == expected_u(N + 1)
+
+
+def test_a_repeat_in_realtime_is_not_answered_again_nor_a_restart() -> None:
+    seq, events, _ = sequencer(lockstep=False)
+    commands = [seq.take_sample(k, 0.0, x_a(k)) for k in range(8)]
+    assert seq.take_sample(7, 0.0, x_a(7)) is None
+    assert seq.restarts == 0 and events.events == [('repeated', 7, 0)]
+    command = seq.take_sample(8, 0.0, x_a(8))
+    assert command is not None and command.u == expected_u(8)
+    assert [c.u for c in commands if c] == [expected_u(k) for k in range(8)]
+
+
+def test_the_newest_sample_with_other_values_is_a_restart() -> None:
+    seq, events, _ = sequencer(lockstep=False)
+    for k in range(3):
+        seq.take_sample(k, 0.0, x_a(k))
+    seq.take_sample(2, 0.0, x_a(2) + 1e-9)  # x_a differs
+    seq.take_sample(2, 1e-9, x_a(2) + 1e-9)  # x_p differs
+    assert seq.restarts == 2 and seq.repeated_samples == 0
+    assert [e[0] for e in events.events] == ['restarted', 'restarted']
 
 
 def test_the_watchdog_sends_one_zero_when_samples_stop() -> None:

@@ -14,6 +14,9 @@ and timers, this class is what it calls):
   the run's last sample;
 * a sample number that goes back (a restarted plant) is a new experiment: the buffer is
   reset and the pair goes back to the configured start;
+* the newest sample again, with the same values, is a repeat, not a restart: a lockstep
+  plant that got no command for it publishes it again (``plant_sim``'s
+  ``lockstep.start_retry``), and the commands sent from that sample on go out again;
 * :meth:`watch` (called by a timer): in realtime a zero command when samples stop for
   ``watchdog_timeout``; in lockstep the supervisor is given up after
   ``supervisor_timeout`` of holding at its horizon (the last pair is kept).
@@ -49,6 +52,9 @@ class SequencerEvents:
 
     def sample_rejected(self, sample: int, x_p: float, x_a: float, held_x_a: float) -> None:
         """Report a non-finite or absurd sample; ``held_x_a`` [m] is used in its place."""
+
+    def sample_repeated(self, sample: int, resent: int) -> None:
+        """Report the newest sample received again; ``resent`` commands went out again."""
 
     def samples_resumed(self, sample: int) -> None:
         """Report the first sample after the watchdog tripped."""
@@ -113,6 +119,11 @@ class CommandSequencer:
         self.restarts = 0
         self.watchdog_trips = 0
         self.skipped_commands = 0
+        self.repeated_samples = 0  #: the newest sample received again, same values
+        #: (x_p, x_a) of the newest sample as received, to tell a repeat from a restart.
+        self._newest_values: tuple[float, float] | None = None
+        #: Lockstep: the commands sent since the newest sample came (a repeat resends them).
+        self._sent_since_newest: list[Command] = []
         self.held_x_a = 0.0  #: the last valid x_a [m] (what a rejected sample reads as)
         self.newest: int | None = None  #: newest sample stored
         self.next_command = 0  #: the next sample to command
@@ -127,21 +138,30 @@ class CommandSequencer:
     # ---------------------------------------------------------------- samples
     def take_sample(self, sample: int, x_p: float, x_a: float) -> Command | None:
         """Store one sample and return the realtime command answering it (None: none due)."""
-        self.store(sample, x_p, x_a)
+        if not self.store(sample, x_p, x_a):
+            return None
         if sample >= self.next_command and sample <= self.last_sample:
             command = self.law.command(sample)
             self.next_command = sample + 1
             return command
         return None
 
-    def store(self, sample: int, x_p: float, x_a: float) -> None:
-        """Push one sample into the delay buffer (checks, restarts and gaps as documented)."""
+    def store(self, sample: int, x_p: float, x_a: float) -> bool:
+        """Push one sample into the delay buffer (checks, restarts and gaps as documented).
+
+        Returns False for a repeat of the newest sample (nothing stored; in lockstep the
+        commands sent since it came are sent again).
+        """
         self.last_sample_wall = self._clock()
         if self.watchdog_tripped:
             self.watchdog_tripped = False
             self.events.samples_resumed(sample)
+        if sample == self.newest and (x_p, x_a) == self._newest_values:
+            self._repeat(sample)
+            return False
         if self.newest is not None and sample <= self.newest:
             self._restart(sample, self.newest)
+        raw_x_a = x_a
         limit = self.max_abs_displacement
         if not (math.isfinite(x_a) and abs(x_a) <= limit and math.isfinite(x_p)):
             self.rejected_samples += 1
@@ -154,6 +174,17 @@ class CommandSequencer:
         self.law.push(sample, x_a)
         self.held_x_a = x_a
         self.newest = sample
+        self._newest_values = (x_p, raw_x_a)
+        self._sent_since_newest.clear()
+        return True
+
+    def _repeat(self, sample: int) -> None:
+        """Take the newest sample again: resend what was sent since it came (lockstep)."""
+        self.repeated_samples += 1
+        resent = list(self._sent_since_newest) if self.lockstep else []
+        for command in resent:
+            self.events.send(command)
+        self.events.sample_repeated(sample, len(resent))
 
     def _restart(self, sample: int, previous: int) -> None:
         """Start a new experiment from the configured start: the plant started again.
@@ -166,6 +197,8 @@ class CommandSequencer:
         law.reset()
         law.set_pair(start.gain, start.delay, enabled=start.enabled)
         self.newest = None
+        self._newest_values = None
+        self._sent_since_newest.clear()
         self.next_command = sample
         self.held_x_a = 0.0
         if self.lockstep:
@@ -202,6 +235,7 @@ class CommandSequencer:
             try:
                 command = law.command(k)
                 self.events.send(command)
+                self._sent_since_newest.append(command)
                 self.next_command = command.sample + 1
             except DelayBufferError as err:
                 # The source ran past what the buffer keeps while this node held at the

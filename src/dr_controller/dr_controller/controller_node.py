@@ -30,7 +30,9 @@ logic below (look-ahead, gaps, restarts, watchdogs) and is tested without rclpy:
 * a watchdog outputs zero when samples stop for ``watchdog_timeout`` seconds;
 * a sample number that goes back (a restarted plant) is a new experiment: the delay
   buffer is reset, so no stale sample is ever used, and the pair goes back to the
-  configured start (the restarted supervisor starts its schedule over).
+  configured start (the restarted supervisor starts its schedule over); the newest
+  sample again with the same values is a repeat (a lockstep plant that got no command
+  for it), answered by sending the commands from it again.
 
 In a rig's loop (``ControllerNode(in_loop=True)``, built by ``rig_loop``) the node does
 not subscribe to ``displacements``: the bridge's receive thread calls
@@ -394,6 +396,11 @@ class _NodeEvents(SequencerEvents):
             f'finite and within +-{node.config.max_abs_displacement:g} m); holding '
             f'x_a = {held_x_a:g} m ({node.rejected_samples} rejected so far)',
             throttle_duration_sec=1.0)
+
+    def sample_repeated(self, sample: int, resent: int) -> None:
+        self.node.get_logger().warning(
+            f'sample {sample} received again, same values: a repeat, not a restart; '
+            f'{resent} command(s) from it sent again', throttle_duration_sec=1.0)
 
     def samples_resumed(self, sample: int) -> None:
         self.node.get_logger().info(f'samples resumed at sample {sample}')
