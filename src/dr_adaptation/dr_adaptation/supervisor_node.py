@@ -19,7 +19,9 @@ at the samples it asks for, and:
   confirms it: a supervisor that dies before it can report a stop NOT APPLIED leaves the
   controller that evidence, and its silence (the controller's stop watchdog);
 * reaches the controller as ``controller_node`` relative to its own namespace;
-* starts over when the sample number goes back (a restarted plant); started while an
+* ignores the newest sample received again with the same values (a lockstep plant
+  that had no command for it publishes it again); starts over when the sample number
+  goes back (a restarted plant); started while an
   experiment runs (its first sample past its first event), it says so and holds;
 * watches the controller's parameter events: a pair set there by hand (``ros2 param
   set``, no ``pair_from_sample``) pauses adaptation, reported as MANUAL, while the
@@ -190,6 +192,8 @@ class SupervisorNode(Node):
         sample = msg.sample
         if self._newest < 0 and sample > self._next_event >= 0:
             self._joined_late(sample)
+        if sample == self._newest >= 0 and self._is_newest(msg.x_p, msg.x_a, msg.excitation):
+            return  # a repeat (a lockstep plant that had no command for it), not a restart
         if sample <= self._newest:
             self._queue.clear()
             self._in_flight = None
@@ -238,6 +242,12 @@ class SupervisorNode(Node):
         self._x_a[index] = x_a
         self._force[index] = force
         self._newest = sample
+
+    def _is_newest(self, x_p: float, x_a: float, force: float) -> bool:
+        """Tell whether these are the stored values of the newest sample."""
+        index = self._newest % self._size
+        return (x_p, x_a, force) == (float(self._x_p[index]), float(self._x_a[index]),
+                                     float(self._force[index]))
 
     def _decide(self, sample: int) -> None:
         count = min(self._size, sample + 1)
