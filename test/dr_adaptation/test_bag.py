@@ -300,3 +300,35 @@ def test_truncated_bag_file(written, tmp_path: Path) -> None:  # noqa: ANN001
         (copy / item.name).write_bytes(data)
     with pytest.raises(BagError, match=str(copy)):
         read_run(copy)
+
+
+# ----------------------------------------------------------------------------- repeats
+def test_a_message_recorded_twice_identically_is_read_once(tmp_path: Path) -> None:
+    # plant_sim publishes sample 0 again when no command came for it
+    # (lockstep.start_retry); the recorder has both.
+    messages = _messages(20)
+    writer = BagWriter(tmp_path / 'b', SAMPLES_ONLY)
+    writer.write('/displacements', *messages[0])
+    for t, data in messages:
+        writer.write('/displacements', t, data)
+    writer.close()
+    run = read_run(tmp_path / 'b', need_statuses=False)
+    assert run.counts['/displacements'] == 21
+    np.testing.assert_array_equal(run.sample, np.arange(20))
+    assert bag.contiguous_samples(run) == 20
+
+
+def test_a_sample_recorded_twice_with_other_values_is_an_error(tmp_path: Path) -> None:
+    store = bag.typestore()
+    messages = _messages(20)
+    t, data = messages[5]
+    other = store.deserialize_cdr(data, bag.DISPLACEMENT_TYPE)
+    other.x_p = 1.0
+    writer = BagWriter(tmp_path / 'b', SAMPLES_ONLY)
+    for message in [*messages[:6], (t, store.serialize_cdr(other, bag.DISPLACEMENT_TYPE)),
+                    *messages[6:]]:
+        writer.write('/displacements', *message)
+    writer.close()
+    run = read_run(tmp_path / 'b', need_statuses=False)
+    with pytest.raises(BagError, match='sample 5 appears more than once'):
+        bag.contiguous_samples(run)

@@ -127,6 +127,9 @@ def read_run(path: str | Path, *, scenario_path: str | Path | None = None,
              overrides: Sequence[str] = (), need_statuses: bool = True) -> BagRun:
     """Read an experiment bag: samples, commands, statuses, and the stored scenario.
 
+    A message recorded twice, identical (a lockstep plant's repeat of a sample that got
+    no command, and the commands sent again for it), is read once.
+
     Raises
     ------
     BagError
@@ -171,6 +174,11 @@ def read_run(path: str | Path, *, scenario_path: str | Path | None = None,
     if not rows:
         msg = f'{bag}: topic {samples_topic} has no messages'
         raise BagError(msg)
+    # A sample published again with the same stamp and values (a lockstep plant that had
+    # no command for it, plant_sim's lockstep.start_retry) and the commands the
+    # controller sent again for it are one sample and one command each.
+    rows = list(dict.fromkeys(rows))
+    commands = list(dict.fromkeys(commands))
     rows.sort(key=lambda r: r[0])
     sample = np.array([r[0] for r in rows], dtype=np.int64)
     stamps = np.array([r[1] for r in rows], dtype=np.int64)
