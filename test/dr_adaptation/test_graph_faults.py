@@ -11,8 +11,12 @@ session on the machine) is skipped.
 Found here (then xfails, fixed in d100923): a graph on simulated time (as dr-experiment
 starts it) never gave up a dead supervisor; a SIGKILLed supervisor or plant left a
 reader that never acknowledges, which filled the reliable KEEP_ALL writer of its peer
-within ~5,000 samples and killed that peer. Still open (xfail, not strict: it is
-intermittent): a plant restarted after a SIGKILL sometimes never gets its first command.
+within ~5,000 samples and killed that peer. Found here (then an intermittent xfail): a
+plant restarted after a SIGKILL sometimes never got a command through its reader of
+``actuation`` (about 1 run in 2 on a quiet machine), though dr_controller sent them and
+sent them again for a repeat of sample 0; a new reader got them, so a plant with no
+first command replaces its reader and publishes sample 0 again
+(``plant_sim.lockstep.start_retry``).
 """
 
 from __future__ import annotations
@@ -497,13 +501,6 @@ def test_plant_restarted_new_run_completes(plant_restarted) -> None:
     assert_new_run_completed(plant_restarted)
 
 
-# Not strict: intermittent (failed in about 1 run of 4 to 5 since d100923).
-@pytest.mark.xfail(strict=False, raises=AssertionError, reason=(
-    'after a SIGKILLed plant_sim is started again (it binds the same DDS ports as the dead '
-    'participant, which stays matched until its lease ends), the new plant sometimes never '
-    'gets the command for sample 0, though dr_controller sent it (the recorder has it): '
-    'plant_sim exits 3 at sample 0; with a clean stop (SIGINT) the restart always worked. '
-    '(Until d100923 the KEEP_ALL writers also filled up and the controller died.)'))
 def test_plant_killed_and_restarted_new_run_completes(tmp_path_factory, domains) -> None:
     run = run_with_plant_restarted(tmp_path_factory.mktemp('killed_restarted'),
                                    domains, kill=True)

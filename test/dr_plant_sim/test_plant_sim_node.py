@@ -2,6 +2,7 @@
 
 Before: ``lockstep.expected_subscribers`` counted any reader of ``displacements``, so
 a plain echo stood in for the supervisor and the run went on with g = 0, exit code 0.
+And a start whose first command never comes is retried (``lockstep.start_retry``).
 """
 
 from __future__ import annotations
@@ -15,14 +16,14 @@ rclpy = pytest.importorskip('rclpy')
 
 from dr_adaptation.experiment import free_domain  # noqa: E402
 from dr_common.ros.node_runtime import exit_request  # noqa: E402
-from dr_common.ros.topics import DISPLACEMENTS, LOOP_QOS  # noqa: E402
+from dr_common.ros.topics import ACTUATION, DISPLACEMENTS, LOOP_QOS  # noqa: E402
 from dr_controller.controller_node import ControllerNode  # noqa: E402
 from dr_plant_sim.plant_sim_node import EXIT_START_TIMEOUT, PlantSimNode  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from dr_interfaces.msg import DisplacementSample  # noqa: E402
+from dr_interfaces.msg import ActuationCommand, DisplacementSample  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -92,3 +93,47 @@ def test_wait_for_nodes_must_be_node_names() -> None:
 
     with pytest.raises(ValueError, match="'rig1/dr_controller' is not a ROS node name"):
         LockstepConfig(wait_for_nodes=['rig1/dr_controller'])
+
+
+def test_a_start_without_a_first_command_is_retried_with_a_new_reader() -> None:
+    """The controller's first commands never reach the plant: it retries the start.
+
+    Seen after a plant was SIGKILLed and started again (test_graph_faults): its reader
+    of ``actuation`` got nothing, while a new reader did. Here a stand-in controller
+    does not answer the first sample 0; the plant replaces its reader, publishes
+    sample 0 again after ``lockstep.start_retry`` and the run completes.
+    """
+    context = Context()
+    rclpy.init(context=context, domain_id=free_domain())
+    nodes: list[Any] = []
+    seen: list[int] = []
+    try:
+        plant = PlantSimNode(context=context, parameter_overrides=[
+            Parameter('lockstep.start_timeout', value=START_TIMEOUT_S),
+            Parameter('lockstep.start_retry', value=0.3),
+            Parameter('duration', value=0.05), Parameter('exit_when_done', value=True)])
+        controller = rclpy.create_node('dr_controller', context=context)
+        commands = controller.create_publisher(ActuationCommand, ACTUATION, LOOP_QOS)
+
+        def answer(msg: DisplacementSample) -> None:
+            seen.append(msg.sample)
+            if len(seen) > 1:  # the first sample 0 goes unanswered
+                commands.publish(ActuationCommand(sample=msg.sample, u=0.0))
+
+        controller.create_subscription(DisplacementSample, DISPLACEMENTS, answer, LOOP_QOS)
+        nodes = [plant, controller, rclpy.create_node('adaptation_supervisor',
+                                                      context=context)]
+        executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = time.monotonic() + START_TIMEOUT_S + 10.0
+        while exit_request([plant]) is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert exit_request([plant]) == (0, '')
+        assert plant.start_repeats == 1
+        assert seen[:2] == [0, 0] and seen[2:] == list(range(1, plant.n_samples))
+        assert plant.published == plant.n_samples  # the repeat is not counted twice
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -222,6 +222,11 @@ class LockstepConfig(Frozen):
         return names
     #: Publish /clock (the sample time) every this many samples [samples].
     clock_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
+    #: Until the run's first command arrives: every this long (within
+    #: ``command_timeout``), a new reader of ``actuation``, then sample 0 again, which
+    #: the controller answers again [s] (0: never). A plant restarted after a crash was
+    #: seen to get no command through its first reader.
+    start_retry: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 1.0
 
 
 class PlantSimConfig(Frozen):

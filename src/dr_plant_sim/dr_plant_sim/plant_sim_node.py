@@ -91,6 +91,11 @@ class PlantSimNode(Node):
         self._created = time.monotonic()
         self._waiting_since = self._created
         self.published = 0
+        #: Lockstep: retries of the start (no command for sample 0 in start_retry).
+        self.start_repeats = 0
+        self._repeat_due = False  # a new reader waits for the writer, then sample 0 again
+        self._first: Measurement | None = None
+        self._next_repeat = 0.0
         self._finished_at: float | None = None
         self._reported = False
         if lockstep:
@@ -169,18 +174,56 @@ class PlantSimNode(Node):
                 self._waiting_since = now
                 self.get_logger().info('peers matched: starting the lockstep run')
                 mark('plant_sim', 'peers matched')
-                self._publish(self._lockstep.start())
+                self._first = self._lockstep.start()
+                self._publish(self._first)
+                self._next_repeat = now + timeouts.start_retry
             elif now - self._created > timeouts.start_timeout:
                 request_exit(self, EXIT_START_TIMEOUT, self._start_failure())
             return
         if self._finished_at is not None:
             self._finish()
             return
+        if self._first is not None and self.plant.sample == 0 and timeouts.start_retry > 0:
+            self._retry_start(now)
         if now - self._waiting_since > timeouts.command_timeout:
             request_exit(self, EXIT_COMMAND_TIMEOUT, (
                 f'plant_sim: no ActuationCommand for sample {self.plant.sample} within '
                 f'{timeouts.command_timeout:g} s (from dr_controller on {ACTUATION}); '
                 'stopping instead of applying a zero force'))
+
+    def _retry_start(self, now: float) -> None:
+        """No command for sample 0 yet: a new reader of ``actuation``, then sample 0 again.
+
+        Seen after a plant was SIGKILLed and started again (test_graph_faults): the new
+        plant's reader counted the controller's writer, yet not one of its commands
+        arrived in 11 s, though the controller sent them (the recorder had them) and
+        sent them again for each repeat of sample 0. A new reader (a new DDS endpoint,
+        announced afresh) got them. So after ``lockstep.start_retry`` the reader is
+        replaced, and once it sees the writer, sample 0 is published again: the peers
+        take an identical repeat of their newest sample as a repeat, not a restart, and
+        the controller sends the commands from it again (they were sent before this
+        reader existed, and the topic is volatile).
+        """
+        if self._repeat_due:
+            if self._command_subscription.get_publisher_count() >= 1:
+                self._repeat_due = False
+                first = self._first
+                assert first is not None
+                sec, nanosec = stamp_of_sample(first.sample, self.rate)
+                self._publisher.publish(encode_displacement(
+                    sec, nanosec, first.sample, first.x_p, first.x_a, first.excitation))
+            return
+        if now < self._next_repeat:
+            return
+        self.start_repeats += 1
+        self._next_repeat = now + self.config.lockstep.start_retry
+        self.destroy_subscription(self._command_subscription)
+        self._command_subscription = self.create_subscription(
+            ActuationCommand, ACTUATION, self._on_command_lockstep, LOOP_QOS, raw=True)
+        self._repeat_due = True
+        self.get_logger().warning(
+            f'no command for sample 0 after {now - self._waiting_since:.3g} s: a new reader '
+            f'of {ACTUATION}, then sample 0 again (retry {self.start_repeats})')
 
     def _on_command_lockstep(self, data: bytes) -> None:
         msg = decode_actuation(data)
