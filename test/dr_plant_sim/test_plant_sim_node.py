@@ -30,6 +30,18 @@ pytestmark = pytest.mark.ros
 START_TIMEOUT_S = 2.0
 
 
+def spin_until_exit(context: Context, nodes: list[Any],
+                    plant: PlantSimNode) -> tuple[int, str] | None:
+    """Spin the nodes until the plant asks to exit (or 10 s past its start timeout)."""
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    deadline = time.monotonic() + START_TIMEOUT_S + 10.0
+    while exit_request([plant]) is None and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+    return exit_request([plant])
+
+
 def start(namespace: str = '/', supervisor_name: str | None = None,
           wait_for: list[str] | None = None, supervisor_namespace: str | None = None,
           ) -> tuple[tuple[int, str] | None, PlantSimNode]:
@@ -54,13 +66,7 @@ def start(namespace: str = '/', supervisor_name: str | None = None,
         if supervisor_name is not None:
             nodes.append(rclpy.create_node(supervisor_name, context=context,
                                            namespace=supervisor_namespace or namespace))
-        executor = SingleThreadedExecutor(context=context)
-        for node in nodes:
-            executor.add_node(node)
-        deadline = time.monotonic() + START_TIMEOUT_S + 10.0
-        while exit_request([plant]) is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        return exit_request([plant]), plant
+        return spin_until_exit(context, nodes, plant), plant
     finally:
         for node in nodes:
             node.destroy_node()
@@ -123,13 +129,7 @@ def test_a_start_without_a_first_command_is_retried_with_a_new_reader() -> None:
         controller.create_subscription(DisplacementSample, DISPLACEMENTS, answer, LOOP_QOS)
         nodes = [plant, controller, rclpy.create_node('adaptation_supervisor',
                                                       context=context)]
-        executor = SingleThreadedExecutor(context=context)
-        for node in nodes:
-            executor.add_node(node)
-        deadline = time.monotonic() + START_TIMEOUT_S + 10.0
-        while exit_request([plant]) is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        assert exit_request([plant]) == (0, '')
+        assert spin_until_exit(context, nodes, plant) == (0, '')
         assert plant.start_repeats == 1
         assert seen[:2] == [0, 0] and seen[2:] == list(range(1, plant.n_samples))
         assert plant.published == plant.n_samples  # the repeat is not counted twice
