@@ -13,7 +13,7 @@ starts it) never gave up a dead supervisor; a SIGKILLed supervisor or plant left
 reader that never acknowledges, which filled the reliable KEEP_ALL writer of its peer
 within ~5,000 samples and killed that peer. Found here (then an intermittent xfail): a
 plant restarted after a SIGKILL sometimes never got a command through its reader of
-``actuation`` (about 1 run in 2 on a quiet machine), though dr_controller sent them and
+``actuation`` (3 runs of 6 on a quiet machine), though dr_controller sent them and
 sent them again for a repeat of sample 0; a new reader got them, so a plant with no
 first command replaces its reader and publishes sample 0 again
 (``plant_sim.lockstep.start_retry``).
