@@ -57,8 +57,8 @@ def _desired_abscissa(plant, frequency_hz: float) -> float:
         return math.inf
 
 
-def _case(study, index: int) -> dict:
-    inputs, noise = draw_case(study.config, SEED, index)
+def _case(study, index: int, seed: int = SEED) -> dict:
+    inputs, noise = draw_case(study.config, seed, index)
     document = case_document(study.base_document, study.config, inputs, noise, None)
     f0 = document['plant_sim']['ros__parameters']['excitation']['frequency_hz']
     profile = [f'plant_sim.excitation.frequency_profile.times={[30.0, 50.0]}',
@@ -111,3 +111,14 @@ def test_tracking_keeps_stable_cases_at_least_as_quiet_as_the_papers_scheme(fami
         assert track['tail'] <= paper['tail'] * 1.05, case
         if track['before'] <= 0.02 and not track['stopped']:
             assert track['tail'] <= 0.02, case
+
+
+@pytest.mark.parametrize('index', [14, 73])
+def test_a_beating_residual_above_the_structure_alone_is_stopped(index: int) -> None:
+    # Seed 2027 (a check on 200 cases after the claims were set): on these cases x_p beat
+    # around 1.25x what the structure alone would reach, so the peaks dipped below the
+    # bound within every T_c, and the DR was left on at 1.65-1.83x the structure's own
+    # RMS. The rule takes the peaks' mean over T_c.
+    case = _case(load_study(CONFIG / 'study_robustness.yaml'), index, seed=2027)
+    assert case['track']['stopped']
+    assert case['track']['tail'] <= 1.5 * case['alone']['tail'], case

@@ -285,8 +285,9 @@ class Supervisor:
         self._tracked_at: tuple[int, float] | None = None
         #: First sample after a change of the excitation seen by the tracker.
         self._changed_at: int | None = None
-        #: First sample of a run of events with x_p above the amplification bound.
-        self._amplified_since: int | None = None
+        #: Tracking: (sample, peak of x_p / the amplification bound) of the events of the
+        #: last correction interval T_c, oldest first.
+        self._amplification: deque[tuple[int, float]] = deque()
         #: f^ at the switch-on, where the passive peak was measured [Hz].
         self._switched_on_hz = math.nan
         #: The model and _tuned_at_hz before the event (refuse() restores them).
@@ -513,10 +514,11 @@ class Supervisor:
         it was measured at; a poor model leaves a pair that is stable but mistuned, whose
         forced response can exceed what the structure alone would do. The structure
         alone is the passive peak measured before the switch-on, carried to the current
-        f^ by the nominal model's passive response |X_p(f^)| / |X_p(f_on)|. A peak of
-        x_p above ``tracking.max_passive_ratio`` times that for a whole correction
-        interval T_c is no transient (by (29) those have decayed to settle_fraction in
-        T_c): the DR makes things worse than no DR.
+        f^ by the nominal model's passive response |X_p(f^)| / |X_p(f_on)|. Peaks of
+        x_p above ``tracking.max_passive_ratio`` times that on average over a whole
+        correction interval T_c are no transient (by (29) those have decayed to
+        settle_fraction in T_c): the DR makes things worse than no DR. The average, not
+        every peak: a residual that beats dips below the bound and comes back.
         """
         if not (self._passive_peak > 0 and math.isfinite(self._switched_on_hz)):
             return None
@@ -524,18 +526,23 @@ class Supervisor:
                                       / passive_response(self.config.nominal,
                                                          self._switched_on_hz))
         bound = self.config.tracking.max_passive_ratio * alone
-        if not peak_p > bound:
-            self._amplified_since = None
+        history, interval = self._amplification, self._interval_samples()
+        if history and sample - history[-1][0] > interval:
+            history.clear()  # no events for T_c (the DR was off): start again
+        history.append((sample, peak_p / bound))
+        while len(history) > 1 and sample - history[1][0] >= interval:
+            history.popleft()  # the oldest kept is the last one at least T_c back
+        lasted = sample - history[0][0]
+        mean = sum(ratio for _, ratio in history) / len(history)
+        # The mean over T_c, not every peak: a beat of the residual takes the peaks below
+        # the bound and back within T_c, and it is the level that is worse than no DR.
+        if lasted < interval or not mean > 1.0:
             return None
-        if self._amplified_since is None:
-            self._amplified_since = sample
-        lasted = sample - self._amplified_since
-        if lasted < self._interval_samples():
-            return None
-        return (f'|x_p| {peak_p:.3g} m above {self.config.tracking.max_passive_ratio:g}x the '
-                f'{alone:.3g} m the structure alone would reach at {self.frequency_hz:.5g} Hz '
-                f'for {lasted / self.sample_rate_hz:.3g} s, a whole correction interval: '
-                'the tracked DR amplifies the response')
+        return (f'the peaks of |x_p| averaged {mean:.3g}x the bound '
+                f'({self.config.tracking.max_passive_ratio:g}x the {alone:.3g} m the structure '
+                f'alone would reach at {self.frequency_hz:.5g} Hz) over '
+                f'{lasted / self.sample_rate_hz:.3g} s, a whole correction interval: the '
+                'tracked DR amplifies the response')
 
     def _frequency_moves(self) -> bool:
         """Tracking, and f^ moves by more than the retune tolerance over two periods.
