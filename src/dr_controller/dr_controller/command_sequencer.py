@@ -175,7 +175,8 @@ class CommandSequencer:
         self.held_x_a = x_a
         self.newest = sample
         self._newest_values = (x_p, raw_x_a)
-        self._sent_since_newest.clear()
+        if self._sent_since_newest:  # lockstep only: the realtime path sends none here
+            self._sent_since_newest.clear()
         return True
 
     def _repeat(self, sample: int) -> None:

@@ -126,12 +126,16 @@ class PlantSimNode(Node):
 
     # ---------------------------------------------------------------- publishing
     def _publish(self, sample: Measurement) -> None:
-        sec, nanosec = stamp_of_sample(sample.sample, self.rate)
-        self._publisher.publish(encode_displacement(sec, nanosec, sample.sample, sample.x_p,
-                                                    sample.x_a, sample.excitation))
+        self._send_sample(sample)
         self.published += 1
         if sample.sample % self.config.lockstep.clock_every == 0:
             self._publish_clock(sample.sample)
+
+    def _send_sample(self, sample: Measurement) -> None:
+        """Publish one sample on ``displacements`` (a repeat is sent, not counted)."""
+        sec, nanosec = stamp_of_sample(sample.sample, self.rate)
+        self._publisher.publish(encode_displacement(sec, nanosec, sample.sample, sample.x_p,
+                                                    sample.x_a, sample.excitation))
 
     def _publish_clock(self, sample: int) -> None:
         clock = Clock()
@@ -207,11 +211,8 @@ class PlantSimNode(Node):
         if self._repeat_due:
             if self._command_subscription.get_publisher_count() >= 1:
                 self._repeat_due = False
-                first = self._first
-                assert first is not None
-                sec, nanosec = stamp_of_sample(first.sample, self.rate)
-                self._publisher.publish(encode_displacement(
-                    sec, nanosec, first.sample, first.x_p, first.x_a, first.excitation))
+                assert self._first is not None
+                self._send_sample(self._first)
             return
         if now < self._next_repeat:
             return
